@@ -31,7 +31,9 @@ from rich.table import Table
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests" / "gui"))
+sys.path.insert(0, str(ROOT / "tests"))
 from helpers import CHROMIUM, CHROMIUM_ARGS, VIEWPORT  # noqa: E402
+from processes import stop_process  # noqa: E402
 
 PERIOD_S = 1 / 62.5
 
@@ -245,11 +247,7 @@ def gui_cpu(seconds: float) -> dict[str, float]:
     finally:
         client.close()
         for process in (gui, server):
-            process.terminate()
-            try:
-                process.wait(30)
-            except subprocess.TimeoutExpired:  # a task still moving: no figure depends on it
-                process.kill()
+            stop_process(process)  # a task may still be moving: no figure depends on it
     return out
 
 
