@@ -100,6 +100,7 @@ class PhysicsSite:
         self._hand_qpos = self.model.jnt_qposadr[self.model.body_jntadr[self._body["hand"]]]
         self._hand_dof = self.model.jnt_dofadr[self.model.body_jntadr[self._body["hand"]]]
         self._grasp_offset: np.ndarray | None = None  # tcp_T_block at the grasp
+        self._picked_from: np.ndarray | None = None  # where the held block lay
         self._released: int | None = None  # the jaws may still touch the block they let go
         self._geom_names = [self.model.geom(i).name for i in range(self.model.ngeom)]
         ids = {name: i for i, name in enumerate(self._geom_names)}
@@ -166,28 +167,43 @@ class PhysicsSite:
         mujoco.mj_forward(self.model, self.data)
 
     def follow(self, samples: Sequence[np.ndarray]) -> int | None:
-        """Follow joint vectors one RSI cycle apart. Returns the index of the point where a
-        failure stopped it, None when it ran to the end.
+        """Follow one motion's joint vectors, one RSI cycle apart, and arrive at its end.
+        Returns the index of the point where a failure stopped it, None when it ran to the
+        end."""
+        stopped = self.stream(samples)
+        if stopped is not None:
+            return stopped
+        return None if self.arrive() else len(samples) - 1
+
+    def stream(self, samples: Sequence[np.ndarray]) -> int | None:
+        """Follow joint vectors one RSI cycle apart (a motion's, or a stretch of a controller's
+        stream). Returns the index of the point where a failure stopped it, or None.
 
         While the gripper and its block are more than :data:`FAR` from everything else nothing
-        can touch, so up to :data:`LEAP` points are passed kinematically at once (the hand
-        and what it holds put at the last of them); near anything every 4 ms point is
-        simulated."""
+        can touch, so up to :data:`LEAP` points (fewer, if the TCP would travel more than half
+        of FAR) are passed kinematically at once (the hand and what it holds put at the last
+        of them); near anything every 4 ms point is simulated."""
         index, count = 0, len(samples)
         while index < count:
             if self.failure is not None:
                 return index
             if count - index > 1 and self._far():
-                index = min(count, index + LEAP)
-                self._leap(self.tcp(np.asarray(samples[index - 1], float)))
+                leap = min(count - index, LEAP)
+                pose = self.tcp(np.asarray(samples[index + leap - 1], float))
+                travel = float(np.linalg.norm(pose[:3, 3] - self._hand_pose()[:3, 3]))
+                if travel > FAR / 2 and leap > 1:  # fast: shorter leaps, never into contact
+                    leap = max(1, int(leap * FAR / 2 / travel))
+                    pose = self.tcp(np.asarray(samples[index + leap - 1], float))
+                index += leap
+                self._leap(pose, leap)
                 continue
             self._set_mocap(self.tcp(np.asarray(samples[index], float)))
             if not self._step(CYCLE):
                 return index
             index += 1
-        return None if self._arrive() else count - 1
+        return None
 
-    def _arrive(self) -> bool:
+    def arrive(self) -> bool:
         """The robot stands at the motion's end: let the gripper settle onto it (the weld lags
         a moving target by ~1 mm at 0.15 m/s; a robot's controller arrives exactly)."""
         target = self.data.mocap_pos[self._mocap]
@@ -207,14 +223,14 @@ class PhysicsSite:
         return all(mujoco.mj_geomDistance(self.model, self.data, a, b, FAR, None) >= FAR
                    for a in moving for b in others)
 
-    def _leap(self, world_T_tcp: np.ndarray) -> None:
+    def _leap(self, world_T_tcp: np.ndarray, points: int) -> None:
         held = None if self.held is None else self.block_pose(self.held)
         before = self._hand_pose()
         self.place_hand(world_T_tcp)
         if held is not None:
             self._put_block(self.held, world_T_tcp @ invert(before) @ held)
             mujoco.mj_forward(self.model, self.data)
-        self.time_s += LEAP * CYCLE
+        self.time_s += points * CYCLE
 
     def _put_block(self, index: int, pose: np.ndarray) -> None:
         joint = self.model.body_jntadr[self._body[f"block{index}"]]
@@ -232,7 +248,8 @@ class PhysicsSite:
         if block is None:
             return self._fail(OTHER, "the jaws closed on nothing")
         self.held, self._released = block, None
-        self._grasp_offset = invert(self._hand_pose()) @ self.block_pose(block)
+        self._picked_from = self.block_pose(block)
+        self._grasp_offset = invert(self._hand_pose()) @ self._picked_from
         self._hold(block, self._grasp_offset)
         return ok
 
@@ -248,6 +265,15 @@ class PhysicsSite:
         self.held, self._grasp_offset = None, None
         self._jaw_target = 0.0
         return self._step(GRIPPER_S)
+
+    def put_back(self) -> None:
+        """A person takes the held block out of the jaws and puts it back where it lay; the
+        jaws are opened."""
+        if self.held is not None and self._picked_from is not None:
+            self._hold(self.held, None)
+            self._put_block(self.held, self._picked_from)
+        self.held, self._grasp_offset, self._jaw_target = None, None, 0.0
+        mujoco.mj_forward(self.model, self.data)
 
     def _hold(self, block: int, hand_T_block: np.ndarray | None) -> None:
         """The squeezed jaws hold the block rigidly (friction's static hold as a weld: MuJoCo's

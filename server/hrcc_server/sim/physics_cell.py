@@ -26,7 +26,9 @@ from .site import SimulatedSite
 
 def physics_site(site: SimulatedSite, robot: RobotModel, drawn: DrawnErrors,
                  judge: bool = True) -> PhysicsSite:
-    """The block site's world in MuJoCo, the gripper following ``robot``'s true TCP."""
+    """The block site's world in MuJoCo, the gripper following ``robot``'s true TCP: the
+    blocks left on the stack, and those ``site`` says were placed where it says (a server
+    restarted on its journal)."""
     stud = site.design.get("stud")
     low, high = stud.mesh.bounds()
     centre = translation_matrix((low + high) / 2)
@@ -36,11 +38,20 @@ def physics_site(site: SimulatedSite, robot: RobotModel, drawn: DrawnErrors,
     low, high = block.mesh.bounds()
     half = tuple(float(v) for v in np.sort(high - low)[::-1] / 2)  # length, width, height
     boxes = [Box(stack.item_frame(k), half) for k in range(stack.quantity)]
+    placed = {len(boxes) + k: design_id for k, design_id in enumerate(site.placed)}
+    boxes += [Box(site.placed[design_id], half) for design_id in site.placed]
 
     def tcp(q: np.ndarray) -> np.ndarray:
         return drawn.moved(robot.fk(drawn.true_q(q)))
 
-    return PhysicsSite(stud_box, boxes, tcp, block_width=2 * half[1], judge=judge)
+    return PhysicsSite(stud_box, boxes, tcp, block_width=2 * half[1], judge=judge,
+                       placed=placed)
+
+
+def phase_of(approval: str) -> str:
+    """What the robot is doing in a motion approved as ``approval``: the plan segment's name
+    the workflow appends (``<prompt id>:<segment>``)."""
+    return approval.rsplit(":", 1)[-1]
 
 
 class PhysicsRobot(KinematicRobot):
@@ -63,7 +74,7 @@ class PhysicsRobot(KinematicRobot):
             return self._stopped()
         points = joint_points(joint_trajectory_msg)
         self.drawn.new_motion()
-        self.physics.phase = approval.rsplit(":", 1)[-1]  # the segment's name
+        self.physics.phase = phase_of(approval)
         if ":scan" in approval:
             self.physics.place_hand(self.physics.tcp(points[-1]))
             self.q = points[-1]
