@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from hrcc.errors import HrccError
 from hrcc_server.drivers.config import DriverConfig
-from hrcc_server.drivers.results import COMM_LOST, COMPLETED, REFUSED
+from hrcc_server.drivers.results import ABORTED, COMM_LOST, COMPLETED, REFUSED
 
 SIM_AXES = ("A1", "A2", "A3", "A4", "A5", "A6", "E1")
 TARGET = {"A1": 42.5, "A2": -6.0, "A3": 8.0, "A4": -20.0, "A5": 10.0, "A6": 30.0, "E1": 450.0}
@@ -375,3 +375,30 @@ def test_a_reply_the_controller_did_not_apply_is_sent_again_not_skipped(cell_fac
     assert steps.max() <= 2.0 / 50 + 1e-6  # never a double step
     assert applied[-1] == pytest.approx(2.0)
     assert dropped is not None
+
+
+def test_abort_stops_on_the_path_and_ends_the_motion_aborted_with_its_cause(cell):
+    """What the simulated cell's collision detection calls: the motion ends (no resume), the
+    robot stops short of its goal within the axes' limits, the result names the cause; the
+    next approved motion runs."""
+    start = cell.sim.actual
+    outcome = {}
+    runner = threading.Thread(target=lambda: outcome.update(
+        result=cell.driver.execute(cell.move({"A1": 60.0}, duration=3.0), "approval-abort")))
+    runner.start()
+    cell.wait_until(lambda: cell.sim.actual["A1"] > start["A1"] + 10.0)
+    seen, _ = cell.sim.positions_since(0)
+    cell.driver.abort("collision detected: the held block touched the stud", "collide_stud")
+    runner.join(timeout=10)
+    result = outcome["result"]
+    assert result.status == ABORTED and result.kind == "collide_stud"
+    assert result.reason == "collision detected: the held block touched the stud"
+    assert cell.sim.actual["A1"] < start["A1"] + 60.0 - 1.0  # stopped short of the goal
+    assert result.final["A1"] == pytest.approx(cell.sim.actual["A1"], abs=1e-6)
+    first, rows = cell.sim.positions_since(seen)
+    assert first == seen and len(rows) == cell.sim.applied - seen  # every cycle, in order
+    assert rows[-1] == tuple(cell.sim.actual.values())
+    speeds = cell.speed_fractions(np.array(rows))
+    assert speeds.max() <= 1.0 + 1e-9
+    cell.wait_until(lambda: cell.sim.sessions == 2)  # RSI_ON again from where it stands
+    assert cell.driver.execute(cell.move({"A1": -1.0}, 0.2), "approval-after-abort").ok

@@ -300,6 +300,9 @@ class IsolatedRsiDriver:
     def safety_stop(self, reason: str = "safety signal") -> None:
         self._child.call("safety_stop", reason, timeout=CALL_TIMEOUT_S)
 
+    def abort(self, reason: str, kind: str) -> None:
+        self._child.call("abort", reason, kind, timeout=CALL_TIMEOUT_S)
+
     def resume(self, approval: str) -> None:
         self._child.call("resume", approval, timeout=CALL_TIMEOUT_S)
 
@@ -348,6 +351,9 @@ class IsolatedSimulator:
 
     def history_tail(self, count: int) -> list:
         return self._child.call("history_tail", count)
+
+    def positions_since(self, seen: int) -> tuple:
+        return self._child.call("positions_since", seen, timeout=CALL_TIMEOUT_S)
 
     def __getattr__(self, name: str) -> Any:
         if name.startswith("_"):

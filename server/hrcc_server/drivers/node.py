@@ -326,3 +326,11 @@ class DriverNode:
     def resume(self, approval: str) -> None:
         self.driver.resume(approval)
 
+    def abort(self, reason: str, kind: str) -> None:
+        """End the running motion aborted with ``reason`` (RSI only: what the simulated cell's
+        collision detection calls)."""
+        if not isinstance(self.driver, (RsiDriver, IsolatedRsiDriver)):
+            raise HrccError("abort is an RSI driver's verb, not {}'s".format(
+                type(self.driver).__name__))
+        self.driver.abort(reason, kind)
+

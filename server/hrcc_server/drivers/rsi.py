@@ -72,6 +72,8 @@ class _Motion:
     delay_at_start: Optional[int] = None
     delay_now: Optional[int] = None
     aborting: bool = False
+    abort_reason: str = "the driver was stopped; the robot stopped on its path"
+    abort_kind: Optional[str] = None
 
 
 class RsiDriver(DriverBase):
@@ -272,6 +274,14 @@ class RsiDriver(DriverBase):
         self._publisher.events.append({"event": "safety_stop", "reason": reason})
         self._commands.append(self._stop_motion)
 
+    def abort(self, reason: str, kind: str) -> None:
+        """End the running motion: stop along the path within the axes' limits, end the RSI
+        session and return ``aborted`` with ``reason`` (``kind`` names the cause). What a
+        controller's collision detection does to the motion; nothing latches (the next
+        motion needs a new approval anyway). No motion running: nothing happens."""
+        self._publisher.events.append({"event": "abort", "reason": reason, "kind": kind})
+        self._commands.append(lambda: self._abort_motion(reason, kind))
+
     def resume(self, approval: str) -> None:
         """Continue after a safety stop (accelerating along the path within limits).
 
@@ -317,10 +327,12 @@ class RsiDriver(DriverBase):
         if self._motion is not None:
             self._motion.follower.resume()
 
-    def _abort_motion(self) -> None:
-        if self._motion is not None:
-            self._motion.aborting = True
-            self._motion.follower.stop()
+    def _abort_motion(self, reason: str = "", kind: Optional[str] = None) -> None:
+        motion = self._motion
+        if motion is not None and not motion.aborting:
+            motion.aborting = True
+            motion.abort_reason, motion.abort_kind = reason or motion.abort_reason, kind
+            motion.follower.stop()
 
     # -- the RSI thread ----------------------------------------------------------------------
 
@@ -458,7 +470,7 @@ class RsiDriver(DriverBase):
         if motion.aborting and follower.rate == 0.0:
             self._held = self._corrections(follower.position())
             self._end_session()
-            self._finish(motion, ABORTED, "the driver was stopped; the robot stopped on its path")
+            self._finish(motion, ABORTED, motion.abort_reason, kind=motion.abort_kind)
             return 1, self._held
         if not follower.finished:
             self._held = self._corrections(follower.next())

@@ -21,6 +21,7 @@ import re
 import socket
 import threading
 import time
+from collections import deque
 from typing import Dict, List, Mapping, Optional, Sequence, Tuple
 
 from .config import CYCLES_S, DriverConfig
@@ -40,6 +41,7 @@ _CORRECTION = re.compile(rb"\b([AE][1-6])\s*=\s*\"([^\"]*)\"")
 DEFAULT_AXES = ("A1", "A2", "A3", "A4", "A5", "A6", "E1")
 HOME = {"A1": 0.0, "A2": -90.0, "A3": 90.0, "A4": 0.0, "A5": 45.0, "A6": 0.0, "E1": 1000.0}
 HISTORY_LIMIT = 1_000_000
+RECENT = 4096  # applied positions positions_since() can hand out (16 s at 4 ms)
 
 RUNNING, RESTARTING, SILENT, TIMED_OUT, ENDED, CLOSED = (
     "running", "restarting", "silent", "timed_out", "ended", "closed"
@@ -98,6 +100,8 @@ class SimulatedKukaController:
         self.overruns = 0  # deadlines the simulator itself missed (its own lateness)
         self.latencies: List[float] = []  # send -> reply, seconds, replies in time only
         self.history: List[Tuple[float, ...]] = []  # actual axes after each answered cycle
+        self.applied = 0  # answered cycles ever (history stops at HISTORY_LIMIT; this does not)
+        self._recent: deque = deque(maxlen=RECENT)  # (number, actual axes) of the latest
         self.stops = 0
         self.drop_every = drop_every
         self.dropped = 0  # replies lost on purpose (drop_every); each counts as late
@@ -155,6 +159,15 @@ class SimulatedKukaController:
     def history_tail(self, count: int) -> List[Tuple[float, ...]]:
         """The last ``count`` applied positions (cheap to ask of a simulator in a process)."""
         return self.history[-count:] if count > 0 else []
+
+    def positions_since(self, seen: int) -> Tuple[int, List[Tuple[float, ...]]]:
+        """The applied positions numbered ``seen`` and later (the robot's joints cycle by
+        cycle, as the next datagrams report them): (number of the first returned, rows). A
+        reader more than :data:`RECENT` cycles behind gets the latest ``RECENT`` only."""
+        recent = list(self._recent)  # one C-level copy: the controller thread cannot interleave
+        rows = [row for number, row in recent if number >= seen]
+        first = recent[-len(rows)][0] if rows else self.applied
+        return first, rows
 
     def inject(self, datagram: bytes) -> None:
         """Send an extra datagram (garbage, a foreign message) before the next cycle's."""
@@ -279,6 +292,8 @@ class SimulatedKukaController:
             actual.append(reference + correction)
         self.clamped += clamped
         self._actual = tuple(actual)
+        self._recent.append((self.applied, self._actual))
+        self.applied += 1
         if len(self.history) < HISTORY_LIMIT:
             self.history.append(self._actual)
 
