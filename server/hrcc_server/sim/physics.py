@@ -275,6 +275,18 @@ class PhysicsSite:
         self.held, self._grasp_offset, self._jaw_target = None, None, 0.0
         mujoco.mj_forward(self.model, self.data)
 
+    def install_by_hand(self, design_id: str, pose: np.ndarray) -> bool:
+        """A person takes the top block of the stack and puts it at ``pose``, where it settles;
+        False when no block is left."""
+        left = [k for k in range(len(self.stack)) if k not in self.placed and k != self.held]
+        if not left:
+            return False
+        top = max(left, key=lambda k: self.block_pose(k)[2, 3])
+        self._put_block(top, pose)
+        self.placed[top] = design_id
+        mujoco.mj_forward(self.model, self.data)
+        return True
+
     def _hold(self, block: int, hand_T_block: np.ndarray | None) -> None:
         """The squeezed jaws hold the block rigidly (friction's static hold as a weld: MuJoCo's
         soft contacts let a clamped block creep millimetres, which real rubber pads do not)."""
