@@ -287,7 +287,8 @@ def test_failed_plans_and_a_lost_controller_ask_the_human(real_plan):
               and m["kind"] == "fault"]
     assert "planning failed: unreachable" in faults[0]["message"]
     assert faults[0]["data"]["failure"]["code"] == "unreachable"  # typed, for a GUI
-    assert faults[1]["message"] == "execution did not complete"
+    assert faults[1]["message"].startswith("execution did not complete: ")
+    assert faults[1]["data"]["status"] == "comm_lost"  # what the driver said, for a GUI
     assert report.results[0].status == "skipped"
     assert [r.status for r in report.results[1:]] == ["installed"] * 3
 

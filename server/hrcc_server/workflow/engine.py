@@ -139,6 +139,7 @@ class Workflow:
         self.installed_count = 0
         self._stop = threading.Event()
         self._seed = 0
+        self._execution_failure: tuple[str, dict[str, Any]] = ("", {})  # the last one's why
 
     # -- the bus side --------------------------------------------------------------------
 
@@ -404,7 +405,8 @@ class Workflow:
             outcome = self._run_plan(target, plan, decision.prompt_id, plan_id)
             if outcome is not None:
                 return TargetResult(target.id, "installed", outcome, suggestion)
-            if self._fault(target, "execution did not complete") == Choice.SKIP:
+            why, data = self._execution_failure
+            if self._fault(target, f"execution did not complete: {why}", data) == Choice.SKIP:
                 return TargetResult(target.id, "skipped", suggestion=suggestion)
 
     def _plan_until_ok(self, target: Component, suggestion: Suggestion) -> TaskPlan | None:
@@ -582,9 +584,12 @@ class Workflow:
             try:
                 result: ExecutionResult = running.result()
             except Exception as exc:  # noqa: BLE001 - a driver error is a fault, not a crash
-                self.status(State.FAULT, f"the driver failed: {exc}", target)
+                self._execution_failure = (f"the driver failed: {exc}", {})
+                self.status(State.FAULT, self._execution_failure[0], target)
                 return False
-        if not result.ok:
+        if not result.ok:  # the fault prompt names it (a collision's kind is its cause)
+            self._execution_failure = (f"{result.status}: {result.reason}",
+                                       {"status": result.status, "kind": result.kind})
             self.status(State.FAULT, f"execution {result.status}: {result.reason}", target)
         return bool(result.ok)
 
