@@ -15,6 +15,7 @@ from hrcc_server.planning.pick_place import (
     stack_request,
 )
 from hrcc_server.planning.scene import DEFAULT_CONTACT_TOLERANCE
+from hrcc_server.planning.timing import JUNCTION_TOLERANCE
 
 
 def _first_task(robot, case, **fields):
@@ -58,20 +59,48 @@ def _phase_world(tools, case, request, plan, robot, name):
 def _assert_task_valid(robot, oracle, tools, case, request, plan):
     assert plan.ok, plan.failure
     assert [s.name for s in plan.segments] == list(SEGMENTS)
-    for segment in plan.segments:
+
+    def free(stream, name):
         world, held, touchable, contacts = _phase_world(tools, case, request, plan, robot,
-                                                        segment.name)
+                                                        name)
         # What the robot follows: the smoothed 4 ms stream (no joint moving more than 4 mrad
         # between two checked states).
-        for q in tools.stream_states(segment.trajectory.positions):
+        for q in tools.stream_states(stream):
             # Exactly within the limits: the driver compares without a tolerance.
-            assert robot.within_limits(q, 0.0), segment.name
+            assert robot.within_limits(q, 0.0), name
             hits = oracle.collisions(q, world, held, touchable, contacts)
-            assert hits == [], f"{segment.name}: {hits}"
+            assert hits == [], f"{name}: {hits}"
+
+    for segment in plan.segments:
+        free(segment.trajectory.positions, segment.name)
+    # Executed as motions, the segments in order; lift to place without a stop between.
+    assert [n for m in plan.motions for n in m.segments] == list(SEGMENTS)
+    assert ("lift", "transfer", "pre_place", "place") in [m.segments for m in plan.motions]
+    for motion in plan.motions:
+        stream, period = motion.trajectory.positions, motion.trajectory.period
+        first, last = plan.segment(motion.segments[0]), plan.segment(motion.segments[-1])
         # It starts and ends at rest, exactly at the validated endpoints.
-        stream = segment.trajectory.positions
-        np.testing.assert_array_equal(stream[0], segment.path[0])
-        np.testing.assert_array_equal(stream[-1], segment.path[-1])
+        np.testing.assert_array_equal(stream[0], first.path[0])
+        np.testing.assert_array_equal(stream[-1], last.path[-1])
+        if len(stream) > 1:  # (a dwell is one sample)
+            np.testing.assert_array_equal(stream[-3:], np.repeat(stream[-1:], 3, axis=0))
+        for k, (start, overlap) in enumerate(zip(motion.starts[1:], motion.overlaps)):
+            begin, count = round(start / period), round(overlap / period)
+            ended, begun = plan.segment(motion.segments[k]), plan.segment(
+                motion.segments[k + 1])
+            # The blended states leave both segments' pieces: free in both phases.
+            free(stream[begin:begin + count + 1], ended.name)
+            # They pass the junction within the blend tolerance; unblended, exactly.
+            tcp = robot.tcp_positions(stream[begin:begin + count + 1])
+            near = np.linalg.norm(tcp - robot.tcp_positions(ended.path[-1:]), axis=1).min()
+            assert near <= JUNCTION_TOLERANCE, (ended.name, near)
+            if count == 0:
+                np.testing.assert_array_equal(stream[begin], begun.path[0])
+        # Each segment's share of the stream is where the motion is at that time.
+        for name, start in zip(motion.segments, motion.starts):
+            share = plan.segment(name).trajectory.positions
+            begin = round(start / period)
+            np.testing.assert_array_equal(share, stream[begin:begin + len(share)])
     # Segments join up and the item ends exactly where it was asked to go.
     for a, b in zip(plan.segments[:-1], plan.segments[1:]):
         np.testing.assert_allclose(a.path[-1], b.path[0], atol=1e-9)

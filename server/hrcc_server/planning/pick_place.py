@@ -18,8 +18,14 @@ segment            kind        motion                                        gri
 =================  ==========  ============================================  =========
 
 A segment's gripper action happens at its end, and the robot stands still for the tool's
-``gripper_dwell`` while it does. Gripper convention: the item's grip frame z axis points out of
-the face the gripper touches (``hrcc.grip``); the TCP z axis points into it, so
+``gripper_dwell`` while it does. Between segments without a gripper action (lift, transfer,
+pre-place, place) the robot does not stop: they are executed as one ``Motion``, each segment
+smoothed and timed on its own and the next one started while the previous one slows down
+(``timing.overlapped``), where the blended states are collision-free in both segments' scene
+phases and every limit holds; each segment's ``trajectory`` is its share of that stream.
+
+Gripper convention: the item's grip frame z axis points out of the face the gripper touches
+(``hrcc.grip``); the TCP z axis points into it, so
 ``world_T_tcp = world_T_grip @ GRIP_T_TCP`` with ``GRIP_T_TCP`` a half turn about x. Where that
 grasp cannot work (a wrist beside a tall neighbour), the planner may tilt the tool about its own
 y axis, the axis the jaws close along, so they still clamp the same two faces
@@ -67,6 +73,7 @@ from .timing import (
     TimingOptions,
     Trajectory,
     concatenate_trajectories,
+    overlapped,
     time_parameterize,
 )
 
@@ -77,6 +84,7 @@ SEGMENTS = ("approach_pick", "grasp", "lift", "transfer", "pre_place", "place", 
             "retreat")
 FREE_SEGMENTS = ("approach_pick", "transfer")
 HELD_SEGMENTS = ("lift", "transfer", "pre_place", "place")  # the item rides on the tool
+DWELL_SEGMENTS = ("release",)  # the robot stands still (one waypoint)
 
 
 @dataclass
@@ -193,6 +201,9 @@ class PickPlaceOptions:
     # its parent: the floor under a block, the panel beside the one being placed.
     auto_contact: bool = True
     time_budget: float = 10.0  # s for the whole task; each free segment gets what is left
+    # m: the pre-place pose stands this far to the side of what the item is placed beside (a
+    # stud 1 mm away), so free motion never ends next to it: the place comes in at a slant
+    side_clearance: float = 0.02
     # Tool tilts (rad about the TCP's y axis) tried in order when the plain grasp fails.
     grasp_tilts: Tuple[float, ...] = (0.0, math.radians(25), math.radians(-25),
                                       math.radians(40), math.radians(-40))
@@ -219,6 +230,58 @@ class PlannedSegment:
 
 
 @dataclass
+class Motion:
+    """What the robot executes as one trajectory: consecutive segments with no gripper action
+    between them, from rest to rest, and the gripper action at its end."""
+
+    segments: Tuple[str, ...]
+    trajectory: Trajectory
+    starts: Tuple[float, ...]  # s from the motion's start at which each segment begins
+    gripper: Optional[str] = None
+    # s of each junction the next segment starts before the previous one ends (0: the robot
+    # stops there); the blended states are the first of the next segment's share.
+    overlaps: Tuple[float, ...] = ()
+
+    @property
+    def label(self) -> str:
+        """The segments' names joined by ``+``, each after the first with its start time
+        (``lift+transfer@0.812+pre_place@4.316+place@4.980``): what the approval token of its
+        execution ends with; ``motion_pieces`` reads it back."""
+        return "+".join([self.segments[0]] + [f"{name}@{start:.3f}" for name, start in
+                                              zip(self.segments[1:], self.starts[1:])])
+
+
+def motion_pieces(label: str) -> List[Tuple[str, float]]:
+    """(segment, start time in s) of each segment of a ``Motion.label``; anything else (a
+    plain segment name) is one piece starting at 0."""
+    pieces = []
+    for piece in label.split("+"):
+        name, _, start = piece.partition("@")
+        try:
+            pieces.append((name, float(start) if start else 0.0))
+        except ValueError:
+            return [(label, 0.0)]
+    return pieces if all(start >= 0 for _, start in pieces) else [(label, 0.0)]
+
+
+def motion_groups(segments: Sequence[str] = SEGMENTS) -> List[Tuple[str, ...]]:
+    """The segments executed as one motion each: a run of moving segments ends at a gripper
+    action; a dwell stands alone."""
+    groups: List[Tuple[str, ...]] = []
+    run: List[str] = []
+    for name in segments:
+        if name in DWELL_SEGMENTS:
+            groups += [tuple(run), (name,)] if run else [(name,)]
+            run = []
+            continue
+        run.append(name)
+        if name in GRIPPER_AT_END:
+            groups.append(tuple(run))
+            run = []
+    return groups + ([tuple(run)] if run else [])
+
+
+@dataclass
 class TaskPlan:
     ok: bool
     failure: Optional[PlanningFailure]  # names the segment and the cause
@@ -230,6 +293,7 @@ class TaskPlan:
     joint_names: List[str] = field(default_factory=list)
     gripper_dwell: float = 0.5
     checks: int = 0  # collision checks spent
+    motions: List[Motion] = field(default_factory=list)  # what is executed, in order
 
     def segment(self, name: str) -> PlannedSegment:
         for seg in self.segments:
@@ -240,11 +304,15 @@ class TaskPlan:
     def dwells(self) -> List[float]:
         return [self.gripper_dwell if seg.gripper else 0.0 for seg in self.segments]
 
+    def motion_dwells(self) -> List[float]:
+        return [self.gripper_dwell if motion.gripper else 0.0 for motion in self.motions]
+
     def trajectory(self) -> Trajectory:
-        """All segments concatenated, time-parameterized, with the gripper dwells."""
-        if not self.segments:
+        """All motions concatenated, time-parameterized, with the gripper dwells."""
+        if not self.motions:
             raise ValueError(f"no trajectory: planning failed ({self.failure})")
-        return concatenate_trajectories([s.trajectory for s in self.segments], self.dwells())
+        return concatenate_trajectories([m.trajectory for m in self.motions],
+                                        self.motion_dwells())
 
     def joint_trajectory(self, period: float = 0.004) -> Dict[str, Any]:
         """trajectory_msgs/JointTrajectory-shaped dict sampled every ``period`` s."""
@@ -253,10 +321,10 @@ class TaskPlan:
     def gripper_events(self) -> List[Tuple[float, str]]:
         """(time from start in s, 'open' / 'close'): when each gripper action starts."""
         events, elapsed = [], 0.0
-        for seg, dwell in zip(self.segments, self.dwells()):
-            elapsed += seg.trajectory.duration
-            if seg.gripper:
-                events.append((elapsed, seg.gripper))
+        for motion, dwell in zip(self.motions, self.motion_dwells()):
+            elapsed += motion.trajectory.duration
+            if motion.gripper:
+                events.append((elapsed, motion.gripper))
             elapsed += dwell
         return events
 
@@ -297,15 +365,15 @@ def plan_pick_and_place(
     grip_T_tcp = GRIP_T_TCP.copy()
     try:
         planner = _TaskPlanner(robot, scene, request, options, seed, began)
-        segments = planner.plan()
+        segments, motions = planner.plan()
         grip_T_tcp = planner.grip_T_tcp
         failure = None
     except PlanningFailed as failed:
-        segments, failure = [], failed.failure
+        segments, motions, failure = [], [], failed.failure
     except HrccError as exc:  # bad input caught by a lower layer: name it, do not raise
-        segments, failure = [], PlanningFailure("invalid_input", str(exc))
+        segments, motions, failure = [], [], PlanningFailure("invalid_input", str(exc))
     except Exception as exc:  # noqa: BLE001 - the planner must never raise at the workflow
-        segments, failure = [], PlanningFailure(
+        segments, motions, failure = [], [], PlanningFailure(
             "internal_error", f"{type(exc).__name__}: {exc}")
     finally:
         scene.restore(state)
@@ -314,12 +382,27 @@ def plan_pick_and_place(
     end_q = segments[-1].path[-1].copy() if ok else None
     return TaskPlan(ok, failure, segments, release_q, end_q, time.perf_counter() - began,
                     grip_T_tcp, list(robot.joint_names), robot.gripper_dwell,
-                    scene.checks - checks_before)
+                    scene.checks - checks_before, motions)
 
 
 def tcp_pose(grip: np.ndarray, grip_T_tcp: np.ndarray = GRIP_T_TCP) -> np.ndarray:
     """World TCP pose that grips an item whose grip frame is at ``grip``."""
     return np.asarray(grip, dtype=float) @ grip_T_tcp
+
+
+def side_away(item: np.ndarray, other: np.ndarray) -> np.ndarray:
+    """Unit world x or y pointing from ``other``'s vertices to ``item``'s along the horizontal
+    axis their bounding boxes overlap least on (the side they face each other across); zero
+    for an object under the item (what it stands on)."""
+    low, high = item.min(axis=0), item.max(axis=0)
+    other_low, other_high = other.min(axis=0), other.max(axis=0)
+    if other_high[2] <= low[2] + DEFAULT_CONTACT_TOLERANCE:
+        return np.zeros(3)
+    overlap = np.minimum(high, other_high) - np.maximum(low, other_low)
+    axis = int(np.argmin(overlap[:2]))
+    out = np.zeros(3)
+    out[axis] = 1.0 if (low + high)[axis] >= (other_low + other_high)[axis] else -1.0
+    return out
 
 
 def tilted_grasp(tilt: float) -> np.ndarray:
@@ -419,7 +502,7 @@ class _TaskPlanner:
 
     # -- the phases of one plan -------------------------------------------------------------
 
-    def plan(self) -> List[PlannedSegment]:
+    def plan(self) -> Tuple[List[PlannedSegment], List[Motion]]:
         self._find_contacts()
         first: Optional[PlanningFailed] = None
         for attempt, (pick, place) in enumerate(self._key_segments()):
@@ -433,7 +516,7 @@ class _TaskPlanner:
                 continue
             paths = {**pick, **place, **free, "release": place["place"][-1:]}
             self._validate(paths)
-            return self._time(paths)
+            return self._time(paths), self.motions
         raise first or self._first_failure or PlanningFailed(
             PlanningFailure("invalid_input", "no grasp tilts to try"))
 
@@ -448,6 +531,18 @@ class _TaskPlanner:
         self.stage.place_contacts = tuple(dict.fromkeys(
             [n for n in (req.parent, *req.touching) if n]
             + list(self._touching(self.place_grip, own))))
+        self.away = self._away_from_neighbours(own)
+
+    def _away_from_neighbours(self, exclude: Sequence[str]) -> np.ndarray:
+        """Horizontal unit vector out of the objects beside the item's place (within the side
+        clearance, not under it), zero when there are none."""
+        item = self.vertices @ self.place_grip[:3, :3].T + self.place_grip[:3, 3]
+        margin = self.options.side_clearance
+        near = self.scene.objects_near(mesh_shape(self.vertices, self.faces), self.place_grip,
+                                       margin, exclude) if margin > 0 else ()
+        away = sum((side_away(item, self.scene.world_mesh(n)[0]) for n in near), np.zeros(3))
+        norm = float(np.linalg.norm(away))
+        return away / norm if norm > 1e-9 else np.zeros(3)
 
     def _touching(self, pose: np.ndarray, exclude: Sequence[str]) -> Tuple[str, ...]:
         """World objects within the contact tolerance of the item at grip pose ``pose``."""
@@ -569,7 +664,8 @@ class _TaskPlanner:
     def _place_side(self):
         req = self.request
         place_tcp = tcp_pose(self.place_grip, self.grip_T_tcp)
-        pre_tcp = translation_matrix(req.approach * self.place_grip[:3, 2]) @ place_tcp
+        approach = req.approach * self.place_grip[:3, 2] + self.options.side_clearance * self.away
+        pre_tcp = translation_matrix(approach) @ place_tcp
         above_tcp = translation_matrix((0.0, 0.0, req.lift)) @ pre_tcp
         seed_q = self.start.copy()
         if self.robot.rail_index is not None:  # the rail goes where the work is
@@ -645,8 +741,8 @@ class _TaskPlanner:
 
     def _validate(self, paths: Dict[str, np.ndarray]) -> None:
         """Re-check every segment densely in its own scene phase (limits, then collisions),
-        then smooth and time it in that phase (``timing.time_parameterize``)."""
-        self.trajectories: Dict[str, Trajectory] = {}
+        then smooth and time each motion (``motion_groups``) in its segments' phases."""
+        self.checkers: Dict[str, _PhaseChecker] = {}
         for name in SEGMENTS:
             path = np.asarray(paths[name], dtype=float)
             self.stage.enter(PHASE_OF[name])
@@ -660,15 +756,48 @@ class _TaskPlanner:
                 raise PlanningFailure(
                     "validation", "the planned path failed the final collision check",
                     name).error()
-            self.trajectories[name] = time_parameterize(self.robot, path, self._timing(name),
-                                                        checker)
+            self.checkers[name] = _PhaseChecker(self.stage, PHASE_OF[name], checker)
+        self.trajectories: Dict[str, Trajectory] = {}
+        # Today's timing (the benchmark's baseline) stops after every segment.
+        groups = motion_groups() if self.options.timing.jerk_limited else [
+            (name,) for name in SEGMENTS]
+        self.motions = [motion for names in groups for motion in self._motions(names, paths)]
+
+    def _motions(self, names: Tuple[str, ...], paths: Dict[str, np.ndarray]) -> List[Motion]:
+        """The segments ``names`` timed as one motion, or one each when stopping between
+        them is faster (tight junction blends can cost more than the stops); each segment's
+        trajectory (its share of a motion) kept in ``trajectories``."""
+        alone = [self._alone(name, paths[name]) for name in names]
+        if len(names) == 1:
+            return alone
+        timing = self._timing(next((n for n in names if n in HELD_SEGMENTS), names[0]))
+
+        def valid(k: int, states: np.ndarray) -> bool:  # in both segments' phases
+            return all(self.checkers[n].path_valid(states) for n in names[k:k + 2])
+
+        trajectory, starts, overlaps = overlapped(self.robot, [m.trajectory for m in alone],
+                                                  timing, valid)
+        bounds = starts + [len(trajectory.positions) - 1]
+        for name, first, last in zip(names, bounds[:-1], bounds[1:]):
+            self.trajectories[name] = trajectory.part(first, last)
+        period = trajectory.period
+        return [Motion(names, trajectory, tuple(b * period for b in starts),
+                       GRIPPER_AT_END.get(names[-1]), tuple(n * period for n in overlaps))]
+
+    def _alone(self, name: str, path: np.ndarray) -> Motion:
+        """Segment ``name`` smoothed and timed on its own, from rest to rest."""
+        self.stage.enter(PHASE_OF[name])
+        trajectory = time_parameterize(self.robot, path, self._timing(name),
+                                       self.checkers[name].checker)
+        self.trajectories[name] = trajectory
+        return Motion((name,), trajectory, (0.0,), GRIPPER_AT_END.get(name))
 
     def _time(self, paths: Dict[str, np.ndarray]) -> List[PlannedSegment]:
         """Every segment with its trajectory, gripper action and planning effort."""
         segments = []
         for name in SEGMENTS:
             path = np.asarray(paths[name], dtype=float)
-            kind = "dwell" if name == "release" else self.planner_of.get(name, "cartesian")
+            kind = "dwell" if name in DWELL_SEGMENTS else self.planner_of.get(name, "cartesian")
             seconds, checks = self.effort.get(name, (0.0, 0))
             segments.append(PlannedSegment(name, path, self.trajectories[name],
                                            GRIPPER_AT_END.get(name), kind, seconds, checks))
@@ -683,6 +812,23 @@ class _TaskPlanner:
         tcp_T_grip = self.stage.tcp_T_grip
         points = self.vertices @ tcp_T_grip[:3, :3].T + tcp_T_grip[:3, 3]
         return replace(timing, tcp_points=points)
+
+
+class _PhaseChecker:
+    """A segment's ``MotionChecker`` that puts the scene into the segment's phase before it
+    checks (a run's smoothing checks several phases in turn)."""
+
+    def __init__(self, stage: _TaskScene, phase: str, checker: MotionChecker) -> None:
+        self.stage, self.phase, self.checker = stage, phase, checker
+        self.radii, self.resolution = checker.radii, checker.resolution
+
+    def first_collision(self, states: np.ndarray) -> Optional[int]:
+        self.stage.enter(self.phase)
+        return self.checker.first_collision(states)
+
+    def path_valid(self, path: np.ndarray) -> bool:
+        self.stage.enter(self.phase)
+        return self.checker.path_valid(path)
 
 
 def stack_request(stack: MaterialStack, start_q: np.ndarray, place_grip: np.ndarray,

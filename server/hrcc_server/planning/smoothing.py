@@ -34,6 +34,7 @@ SWEEP_SLACK = 1.05  # the fine polyline underestimates the sweep a little
 # path before blending. Straight-line waypoints come from IK solves a fraction of a millimetre
 # apart from the exact line; blended as they are, those wiggles would cost jerk, not accuracy.
 THIN_TOLERANCE = 0.001
+KNOT_RATIO = 3.0  # the most one span's knot interval may exceed its neighbour's
 FIT_FROM = 5  # waypoints from which a least-squares fit is tried first
 
 
@@ -49,8 +50,12 @@ class Curve:
         self.spans = len(control) - 3
         if breaks is None:
             # Span j (control points j..j+3) as long as its middle leg: the spline's own
-            # parameter u roughly proportional to arc length.
+            # parameter u roughly proportional to arc length; but no span more than
+            # KNOT_RATIO times as long as the next (a short corner blend beside a long piece
+            # would otherwise bend hundreds of times tighter than the blend).
             legs = np.linalg.norm(np.diff(control, axis=0), axis=1)[1:-1] + 1e-12
+            steps = np.abs(np.arange(len(legs))[:, None] - np.arange(len(legs))[None, :])
+            legs = np.min(legs[None, :] * KNOT_RATIO ** steps, axis=1)
             breaks = np.concatenate([[0.0], np.cumsum(legs)]) / np.sum(legs)
             breaks[-1] = 1.0
         self.breaks = breaks
@@ -58,14 +63,30 @@ class Curve:
         self._orders = [BSpline(knots, control, 3, extrapolate=False)]
         for _ in range(3):
             self._orders.append(self._orders[-1].derivative())
-        steps = np.linspace(0.0, 1.0, FINE_PER_SPAN + 1)[:-1]
-        u = np.append((breaks[:-1, None] + np.diff(breaks)[:, None] * steps).ravel(), 1.0)
-        q = self._orders[0](u)
-        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(q, axis=0), axis=1))])
+        u, q, arc = self._sampled(np.full(self.spans, FINE_PER_SPAN))
+        # u(s) is fit through these samples: a span far longer than its neighbours, with as
+        # few samples, makes that fit ring (a bend where the path is straight). Its samples
+        # are made about as far apart as the mean.
+        span_arc = np.diff(arc[::FINE_PER_SPAN])
+        counts = np.maximum(FINE_PER_SPAN, np.ceil(
+            span_arc / (arc[-1] / len(arc)) - 1e-9).astype(int))
+        if np.any(counts > FINE_PER_SPAN):
+            u, q, arc = self._sampled(counts)
         self.arc_length = float(arc[-1])
         self._fine = (arc / arc[-1], q)
+        self.span_starts = arc[np.concatenate([[0], np.cumsum(counts)[:-1]])] / arc[-1]
         self._u_of = CubicSpline(arc / arc[-1], u)  # u(s): smooth, increasing
         self._u_orders = [self._u_of.derivative(k) for k in (1, 2, 3)]
+
+    def _sampled(self, counts: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(u, q(u), arc length to each) with ``counts[j]`` samples in span j, the end too."""
+        breaks = self.breaks
+        u = np.append(np.concatenate([
+            breaks[j] + (breaks[j + 1] - breaks[j]) * np.arange(n) / n
+            for j, n in enumerate(counts)]), 1.0)
+        q = self._orders[0](u)
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(q, axis=0), axis=1))])
+        return u, q, arc
 
     def __call__(self, s, order: int = 0) -> np.ndarray:
         s = np.clip(np.asarray(s, dtype=float), 0.0, 1.0)
@@ -106,7 +127,7 @@ class Curve:
                            self.spans - 1))
 
     def fine(self) -> Tuple[np.ndarray, np.ndarray]:
-        """(s, q(s)) densely: FINE_PER_SPAN samples per span."""
+        """(s, q(s)) densely: at least FINE_PER_SPAN samples per span."""
         return self._fine
 
     def length(self) -> float:

@@ -31,7 +31,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass, field
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -42,7 +42,8 @@ STREAM_PERIOD = 0.004  # s: the RSI interpolation cycle (#IPO_FAST)
 PREVIEW_PERIOD = 0.05  # s
 GRID_STEP = 0.004  # rad (or m) of path parameter between grid points (the baseline's grid)
 TOPPRA_STEP = 0.02  # rad (or m) of joint-space arc length between toppra's grid points
-TOPPRA_POINTS = (24, 600)  # fewest and most grid points per curve
+TOPPRA_POINTS = (24, 600)  # fewest and most grid points per curve by arc length
+SPAN_POINTS = 8  # grid points per spline span at least
 TCP_CAP_MARGIN = 0.97  # chords underestimate the TCP's arc speed a little
 # The baseline's share of each axis's acceleration for the profile; the rest absorbs the
 # velocity change at corners.
@@ -58,6 +59,14 @@ VELOCITY_SHARE = 0.995  # toppra rides the limit exactly; the stream's chords a 
 ACCELERATION_SHARES = (0.95, 0.75, 0.55)  # of the acceleration limits, tried by toppra
 SHORT_MOTION = 1.5  # s: only motions shorter than this try the lower shares
 MAX_WINDOW = 0.6  # s: the longest jerk filter tried
+LOCAL_REPAIRS = 6  # times a curve is timed again slower only where its stream broke a limit
+# m: how near the TCP passes the validated end of a segment it does not stop at (like KUKA's
+# approximation distance, $APO.CDIS).
+JUNCTION_TOLERANCE = 0.05
+OVERLAP_SHRINK = 0.7  # an overlap that breaks a limit or collides is shortened by this ...
+MIN_OVERLAP = 3  # ... down to this many samples; below, the robot stops at the junction
+JERK_GAIN = 0.95  # a longer filter window that lowers the jerk less than this does not help
+LOCAL_SLOWER = 0.9  # at most this share of the speed kept there at each local repair
 
 
 @dataclass
@@ -144,6 +153,24 @@ class Trajectory:
     def to_joint_trajectory(self, period: float = STREAM_PERIOD) -> Dict[str, Any]:
         return joint_trajectory_message(self.joint_names, *self.sample(period))
 
+    def part(self, first: int, last: int) -> "Trajectory":
+        """Samples ``first`` to ``last`` (both included) of this stream with their velocities
+        and accelerations: a share of a motion, at rest only where the motion is."""
+        share = Trajectory(self.joint_names, self.positions[first:last + 1], self.period,
+                           [], self.window)
+        share.velocities = self.velocities[first:last + 1].copy()
+        share.accelerations = self.accelerations[first:last + 1].copy()
+        return share
+
+
+def time_curves(robot: RobotModel, curves: Sequence[Curve],
+                options: Optional[TimingOptions] = None) -> Trajectory:
+    """Already smoothed ``curves`` (each from rest to rest, one where the last ended) timed
+    within the limits above as one 4 ms stream."""
+    options = options or TimingOptions()
+    return _timed(robot, list(robot.joint_names), list(curves),
+                  StreamLimits.of(robot, options), options)
+
 
 def time_parameterize(
     robot: RobotModel,
@@ -199,52 +226,98 @@ def _timed_curve(robot: RobotModel, curve: Curve, limits: StreamLimits,
     """The fastest stream found that keeps every limit: Ruckig's jerk-limited profile of s, or
     toppra's at a few shares of the acceleration limits (a lower one needs a shorter jerk
     window, which wins on short motions), each filtered with the shortest window that works;
-    with lower speed limits where the curve's bends need them; at last uniformly slower."""
+    slower where the filtered stream broke a limit (the filter carries the speed before a
+    tight bend into it), then with lower speed limits everywhere; at last uniformly slower."""
     dt, speed = STREAM_PERIOD, VELOCITY_SHARE
-    best: Optional[Tuple[np.ndarray, float]] = None
+    slow, local = SlowDowns(), LOCAL_REPAIRS
     raw = np.zeros(1)
-    for _ in range(REPAIRS):
+    for _ in range(REPAIRS + LOCAL_REPAIRS):
         raw = sample_profile(*toppra_profile(robot, curve, limits, tcp_points, speed,
-                                             ACCELERATION_SHARES[0]), dt)
+                                             ACCELERATION_SHARES[0], slow), dt)
         short = len(raw) * dt <= SHORT_MOTION
         # Short: Ruckig first, its duration bounds which toppra profiles are worth filtering.
         jerk_limited = _ruckig_stream(robot, curve, limits, tcp_points, speed) if short \
             else None
         best = None if jerk_limited is None else (jerk_limited, 0.0)
+        broken: Optional[Broken] = None
         for k, share in enumerate(ACCELERATION_SHARES):
             if k:
                 raw = sample_profile(*toppra_profile(robot, curve, limits, tcp_points, speed,
-                                                     share), dt)
+                                                     share, slow), dt)
             if best is not None and len(raw) >= len(best[0]):
                 break  # a slower profile cannot be filtered into a faster motion
             found = _filtered(robot, curve, raw, limits, tcp_points)
-            if found is not None and (best is None or len(found[0]) < len(best[0])):
+            if isinstance(found, Broken):
+                broken = broken or found
+            elif found is not None and (best is None or len(found[0]) < len(best[0])):
                 best = found
             if best is not None and not short:
                 break  # the window is a small share of a long motion: no lower share
         if best is not None:
             return best
-        speed *= SLOWER
+        if broken is not None and local > 0:
+            slow.add(broken)
+            local -= 1
+        else:
+            speed *= SLOWER
     window = _window(raw, curve, limits, dt)
     return _slowed(robot, curve, moving_average(raw, window), limits, tcp_points), window * dt
 
 
+@dataclass
+class Broken:
+    """Where a filtered stream broke a velocity or acceleration limit: the path parameters,
+    by how much (ratio to the limit, velocity squared), the path speed there and the stretch
+    of the unfiltered profile averaged into each."""
+
+    s: np.ndarray
+    ratio: np.ndarray
+    sdot: np.ndarray
+    lower: np.ndarray  # path parameters the filter averaged into each: from
+    upper: np.ndarray  # ... to
+
+
+class SlowDowns:
+    """Caps of the path speed along a curve: around where a filtered stream broke a limit
+    (``add``), its speed there by the square root of the excess (acceleration grows with the
+    square of the speed), so that no speed the filter averages in is faster."""
+
+    def __init__(self, points: int = 2001) -> None:
+        self.s = np.linspace(0.0, 1.0, points)
+        self.cap = np.full(points, np.inf)
+
+    def add(self, broken: Broken) -> None:
+        for ratio, sdot, lower, upper in zip(broken.ratio, broken.sdot, broken.lower,
+                                             broken.upper):
+            near = (self.s >= lower) & (self.s <= upper)
+            self.cap[near] = np.minimum(self.cap[near],
+                                        sdot * min(LOCAL_SLOWER, 1.0 / math.sqrt(ratio)))
+
+    def __call__(self, s: np.ndarray) -> np.ndarray:
+        return np.interp(s, self.s, np.minimum(self.cap, 1e9))
+
+
 def _filtered(robot: RobotModel, curve: Curve, raw: np.ndarray, limits: StreamLimits,
-              tcp_points: Optional[np.ndarray]) -> Optional[Tuple[np.ndarray, float]]:
+              tcp_points: Optional[np.ndarray]
+              ) -> Union[Tuple[np.ndarray, float], Broken, None]:
     """(positions, window in s): ``raw`` filtered with the shortest window found that keeps
-    every limit, or None when none does (the curve's bends, or the profile's own limits)."""
+    every limit; where it broke a velocity or acceleration limit, or a jerk limit no longer
+    window helps with, ``Broken``; None when the TCP cap is broken."""
     dt = STREAM_PERIOD
-    window, failed = _window(raw, curve, limits, dt), 0
-    while window * dt <= MAX_WINDOW:
-        q = curve(moving_average(raw, window))
+    window, failed, jerk = _window(raw, curve, limits, dt), 0, math.inf
+    while True:
+        s = moving_average(raw, window)
+        q = curve(s)
         excess = stream_excess(robot, q, dt, limits)  # joints only: no FK yet
         if excess["velocity"] > 1.0 or excess["acceleration"] > 1.0:
-            return None
+            return _broken(q, s, raw, window, limits)
         if excess["jerk"] <= 1.0:
             break
-        failed, window = window, int(math.ceil(window * min(excess["jerk"], 1.5))) + 1
-    else:
-        return None
+        longer = int(math.ceil(window * min(excess["jerk"], 1.5))) + 1
+        if excess["jerk"] > JERK_GAIN * jerk or longer * dt > MAX_WINDOW:
+            # A longer window no longer helps: the jerk is the curve's own (a tight bend).
+            return _broken(q, s, raw, window, limits)
+        failed, window, jerk = window, longer, excess["jerk"]
     while window - failed > 2:  # bisect between the longest failing and a passing window
         middle = (window + failed) // 2
         trial = curve(moving_average(raw, middle))
@@ -255,6 +328,27 @@ def _filtered(robot: RobotModel, curve: Curve, raw: np.ndarray, limits: StreamLi
     if stream_excess(robot, q, dt, limits, tcp_points, tcp=True)["tcp"] > 1.0:
         return None
     return q, window * dt
+
+
+def _broken(q: np.ndarray, s: np.ndarray, raw: np.ndarray, window: int,
+            limits: StreamLimits) -> Broken:
+    """Where the stream ``q`` (at path parameters ``s``: ``raw`` filtered over ``window``
+    samples) breaks a velocity, acceleration or jerk limit."""
+    dt = STREAM_PERIOD
+    padded = np.vstack([q[:1]] * 2 + [q] + [q[-1:]] * 2)
+    velocity = (np.abs(np.diff(padded, 1, axis=0)) / dt / limits.velocity).max(axis=1)[1:-1]
+    accel = (np.abs(np.diff(padded, 2, axis=0)) / dt**2 / limits.acceleration).max(axis=1)
+    jerk = (np.abs(np.diff(padded, 3, axis=0)) / dt**3 / limits.jerk).max(axis=1)
+    # As the square of the speed: velocity squared, acceleration, jerk to the 2/3.
+    ratio = np.maximum.reduce([velocity[:len(q)] ** 2, accel[1:len(q) + 1],
+                               np.maximum(jerk[1:len(q) + 1], jerk[:len(q)]) ** (2 / 3)])
+    bad = np.flatnonzero(ratio > 1.0)
+    sdot = np.abs(np.gradient(s)) / dt
+    # Filtered sample i is the mean of raw samples i - window + 1 .. i (and a step more for
+    # its finite differences).
+    first = np.clip(bad - window - 1, 0, len(raw) - 1)
+    last = np.clip(bad + 1, 0, len(raw) - 1)
+    return Broken(s[bad], ratio[bad], sdot[bad], raw[first], raw[last])
 
 
 def _ruckig_stream(robot: RobotModel, curve: Curve, limits: StreamLimits,
@@ -348,11 +442,12 @@ def moving_average(s: np.ndarray, window: int) -> np.ndarray:
 
 
 def stream_excess(robot: RobotModel, q: np.ndarray, dt: float, limits: StreamLimits,
-                  tcp_points: Optional[np.ndarray] = None, tcp: bool = False
-                  ) -> Dict[str, float]:
-    """The worst ratio of finite-difference velocity, acceleration, jerk (per axis, the
-    stream at rest before and after) and, with ``tcp``, TCP speed to their limits."""
-    padded = np.vstack([q[:1]] * 3 + [q] + [q[-1:]] * 3)
+                  tcp_points: Optional[np.ndarray] = None, tcp: bool = False,
+                  at_rest: bool = True) -> Dict[str, float]:
+    """The worst ratio of finite-difference velocity, acceleration, jerk (per axis; with
+    ``at_rest`` the stream at rest before and after, else a stretch of one as it is) and,
+    with ``tcp``, TCP speed to their limits."""
+    padded = np.vstack([q[:1]] * 3 + [q] + [q[-1:]] * 3) if at_rest else q
     ratios = {}
     for order, name in ((1, "velocity"), (2, "acceleration"), (3, "jerk")):
         rate = np.abs(np.diff(padded, order, axis=0)) / dt**order
@@ -381,21 +476,18 @@ def _tracked_points(robot: RobotModel, q: np.ndarray,
 
 def toppra_profile(robot: RobotModel, curve: Curve, limits: StreamLimits,
                    tcp_points: Optional[np.ndarray] = None, speed: float = 1.0,
-                   accel: float = 1.0) -> Tuple[np.ndarray, np.ndarray]:
+                   accel: float = 1.0, slow: Optional["SlowDowns"] = None
+                   ) -> Tuple[np.ndarray, np.ndarray]:
     """(grid u, sdot): toppra's time-optimal profile along ``curve`` within ``speed`` and
-    ``accel`` shares of the velocity and acceleration limits and the TCP cap."""
+    ``accel`` shares of the velocity and acceleration limits and the TCP cap, and the path
+    speed caps of ``slow``."""
     import toppra.algorithm as algorithm
     import toppra.constraint as constraint
 
     # Not toppra.setup_logging: it adds a handler per call (each message printed once per
     # call so far). A badly conditioned problem is handled below; no warning for it.
     logging.getLogger("toppra").setLevel(logging.ERROR)
-    u_fine, q_fine = curve.fine()
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(q_fine, axis=0), axis=1))])
-    points = int(np.clip(max(math.ceil(arc[-1] / TOPPRA_STEP), 2 * curve.spans),
-                         *TOPPRA_POINTS))
-    grid = np.interp(np.linspace(0.0, arc[-1], points + 1), arc, u_fine)
-    grid[0], grid[-1] = 0.0, 1.0
+    grid = _toppra_grid(curve)
     dq = curve(grid, 1)
     world = _tracked_points(robot, curve(grid), tcp_points)
     rate = np.linalg.norm(np.gradient(world, grid, axis=0), axis=2).max(axis=1)
@@ -404,8 +496,10 @@ def toppra_profile(robot: RobotModel, curve: Curve, limits: StreamLimits,
     lead = np.argmax(np.abs(dq), axis=1)  # the TCP cap as a bound on the leading axis
     rows = np.arange(len(grid))
     vmax[rows, lead] = np.minimum(vmax[rows, lead], np.abs(dq[rows, lead]) * cap / rate)
-    table = {float(u): np.column_stack([-v, v]) for u, v in zip(grid, vmax)}
     amax = accel * limits.acceleration
+    if slow is not None:
+        vmax[rows, lead] = np.minimum(vmax[rows, lead], np.abs(dq[rows, lead]) * slow(grid))
+    table = {float(u): np.column_stack([-v, v]) for u, v in zip(grid, vmax)}
     instance = algorithm.TOPPRA(
         [constraint.JointVelocityConstraintVarying(lambda u: table.get(float(u), table[0.0])),
          constraint.JointAccelerationConstraint(np.column_stack([-amax, amax]))],
@@ -414,6 +508,20 @@ def toppra_profile(robot: RobotModel, curve: Curve, limits: StreamLimits,
     if sdot is None:  # badly conditioned (toppra logs a warning): a cautious profile instead
         return grid, _cautious_profile(grid, dq, vmax, amax)
     return grid, np.maximum(sdot, 0.0)
+
+
+def _toppra_grid(curve: Curve) -> np.ndarray:
+    """Path parameters where toppra holds the limits: every ``TOPPRA_STEP`` of arc length,
+    and ``SPAN_POINTS`` in every spline span (a short corner blend bends fast: its bend must
+    be seen by grid points within it, not stepped over)."""
+    points = int(np.clip(math.ceil(curve.length() / TOPPRA_STEP), *TOPPRA_POINTS))
+    starts = np.append(curve.span_starts, 1.0)
+    spans = (starts[:-1, None] + np.diff(starts)[:, None]
+             * np.arange(SPAN_POINTS) / SPAN_POINTS).ravel()
+    grid = np.union1d(np.linspace(0.0, 1.0, points + 1), spans)
+    grid = grid[np.concatenate([[True], np.diff(grid) > 1e-9])]
+    grid[0], grid[-1] = 0.0, 1.0
+    return grid
 
 
 def _cautious_profile(grid: np.ndarray, dq: np.ndarray, vmax: np.ndarray,
@@ -479,6 +587,56 @@ def profile_at(s_grid: np.ndarray, sdot: np.ndarray, t: np.ndarray, times: np.nd
     tau = np.clip(times - t[j], 0.0, t[j + 1] - t[j])
     s = np.minimum(s_grid[j] + sdot[j] * tau + 0.5 * accel * tau**2, s_grid[j + 1])
     return s, np.maximum(sdot[j] + accel * tau, 0.0), accel
+
+
+def overlapped(robot: RobotModel, parts: Sequence[Trajectory], options: TimingOptions,
+               valid: Callable[[int, np.ndarray], bool]
+               ) -> Tuple[Trajectory, List[int], List[int]]:
+    """One stream through ``parts`` (each from rest to rest where the previous one ended)
+    that does not stop between two of them where it need not: the next part starts while the
+    previous one still slows down, the two streams added up (what a robot controller's
+    approximate positioning does). The overlap at each junction is the longest tried (at most
+    half of either part) that keeps every limit of ``options`` on every 4 ms sample, passes
+    the TCP within ``JUNCTION_TOLERANCE`` of the junction and for which ``valid(k, states)``
+    says the blended states between parts k and k + 1 are collision-free; with none, the
+    robot stops there. Returns the stream, the sample at which each part starts and the
+    samples of each junction's overlap (the blended states are the first ones of the next
+    part)."""
+    limits = StreamLimits.of(robot, options)
+    q, starts, overlaps = parts[0].positions, [0], []
+    for k, part in enumerate(parts[1:]):
+        n = _overlap(robot, q, part.positions, starts[-1], limits, options.tcp_points,
+                     lambda states, k=k: valid(k, states))
+        joint, p = q[-1], part.positions
+        starts.append(len(q) - n)
+        overlaps.append(n)
+        q = np.vstack([q[:len(q) - n], q[len(q) - n:] + (p[:n] - joint), p[n:]])
+    q = np.clip(q, robot.limits.lower, robot.limits.upper)
+    curves = [c for part in parts for c in part.curves]
+    return (Trajectory(list(parts[0].joint_names), q, parts[0].period, curves,
+                       max(p.window for p in parts)), starts, overlaps)
+
+
+def _overlap(robot: RobotModel, q: np.ndarray, p: np.ndarray, since: int,
+             limits: StreamLimits, tcp_points: Optional[np.ndarray],
+             valid: Callable[[np.ndarray], bool]) -> int:
+    """Samples the stream ``q`` (its last part starting at sample ``since``) and the next
+    part ``p`` may overlap (0: the robot stops at the junction)."""
+    n = min(len(q) - since - 1, len(p) - 1) // 2
+    joint_tcp = _tracked_points(robot, q[-1:], None)[0, 0]
+    while n >= MIN_OVERLAP:
+        blend = q[len(q) - n:] + (p[:n] - q[-1])
+        # The blend and three samples either side: every finite difference that spans it.
+        stretch = np.vstack([q[max(0, len(q) - n - 3):len(q) - n], blend, p[n:n + 3]])
+        excess = stream_excess(robot, stretch, STREAM_PERIOD, limits, tcp_points, tcp=True,
+                               at_rest=False)
+        near = np.min(np.linalg.norm(_tracked_points(robot, blend, None)[:, 0] - joint_tcp,
+                                     axis=1))
+        if max(excess.values()) <= 1.0 and near <= JUNCTION_TOLERANCE and valid(
+                np.vstack([q[len(q) - n - 1:len(q) - n], blend, p[n:n + 1]])):
+            return n
+        n = int(n * OVERLAP_SHRINK)
+    return 0
 
 
 def concatenate_trajectories(
