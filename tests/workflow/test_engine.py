@@ -25,7 +25,7 @@ from hrcc.wire import (
 )
 from hrcc_server.adaptation import suggest
 from hrcc_server.drivers.results import COMM_LOST, COMPLETED, ExecutionResult
-from hrcc_server.planning.pick_place import TaskPlan
+from hrcc_server.planning.pick_place import TaskPlan, motion_pieces
 from hrcc_server.planning.results import PlanningFailure
 from hrcc_server.planning.robot import RobotModel
 from hrcc_server.twin import Twin
@@ -211,7 +211,12 @@ def test_all_yes_installs_every_target_in_sequence(real_plan):
     statuses = [m for t, m in published if t == "/hrcc/status"]
     assert statuses[-1]["state"] == "done" and statuses[-1]["installed"] == 4
     executes = [e for e in log if e[0] == "execute"]
-    assert len(executes) == 4 * 7  # seven moving segments per pick-and-place (not the dwell)
+    # Four motions per pick-and-place: lift to place run as one, without a stop between, the
+    # token saying when each of its segments starts; the release is a dwell.
+    assert len(executes) == 4 * 4
+    pieces = [[name for name, _ in motion_pieces(e[1].split(":", 1)[1])] for e in executes]
+    assert pieces[:4] == [["approach_pick"], ["grasp"],
+                          ["lift", "transfer", "pre_place", "place"], ["retreat"]]
     prompts = [m for t, m in published if t == "/hrcc/prompt" and m["open"]]
     assert [p["kind"] for p in prompts[:3]] == ["confirm_target", "accept_suggestion",
                                                 "approve_plan"]
@@ -391,7 +396,8 @@ def test_after_a_preview_the_same_plan_is_offered_and_approve_runs_it(real_plan)
     approval = [e for e in log if e[0] == "decision" and e[1] == PromptKind.APPROVE_PLAN][1]
     assert approval[3] == Choice.APPROVE and approval[2] == offered[1]["prompt_id"]
     executed = [e for e in log if e[0] == "execute" and e[1].startswith(approval[2])]
-    assert len(executed) == len([s for s in real_plan[1].segments if len(s.path) > 1])
+    assert [e[1].split(":", 1)[1] for e in executed] == [
+        m.label for m in real_plan[1].motions if len(m.trajectory.positions) > 1]
     assert workflow.twin.is_installed("block-1")
 
     replanned = plan_prompts(published, "block-2")

@@ -487,31 +487,35 @@ class Workflow:
 
     def _run_plan(self, target: Component, plan: TaskPlan, approval: str,
                   plan_id: str = "") -> AsBuiltRecord | None:
-        """Execute the approved plan segment by segment, gripper between; the record."""
+        """Execute the approved plan motion by motion (``TaskPlan.motions``: segments with no
+        gripper action between them run as one, without stopping), gripper between; the
+        record. Each motion's approval token ends with its label (``lift+transfer@0.296+...``:
+        the segments and when each starts)."""
         self._log(EventKind.EXECUTION_STARTED, {"approval": approval, "plan_id": plan_id},
                   target.id, snapshots=self.snapshots())
         self.status(State.EXECUTING, "executing the approved plan", target.id)
         record, holding = None, False
-        for segment in plan.segments:
-            if len(segment.path) > 1:
-                if not self._execute(segment.trajectory.to_joint_trajectory(),
-                                     f"{approval}:{segment.name}", target.id):
+        for motion in plan.motions:
+            end = plan.segment(motion.segments[-1]).path[-1]
+            if len(motion.trajectory.positions) > 1:
+                if not self._execute(motion.trajectory.to_joint_trajectory(),
+                                     f"{approval}:{motion.label}", target.id):
                     if holding:  # a person takes the item out of the jaws, back to its stack
                         self.gripper.put_back(target)
                     self._log(EventKind.EXECUTION_FINISHED,
-                              {"ok": False, "segment": segment.name}, target.id,
+                              {"ok": False, "segment": "+".join(motion.segments)}, target.id,
                               snapshots=self.snapshots())
                     return None
                 arrived = self.driver.current_q()
-                off = float(np.max(np.abs(arrived - segment.path[-1])))
+                off = float(np.max(np.abs(arrived - end)))
                 if off > 1e-4:
                     LOG.warning("%s: %s ended %.6f from its planned end (q %s, planned %s)",
-                                target.id, segment.name, off, np.round(arrived, 5).tolist(),
-                                np.round(segment.path[-1], 5).tolist())
-            if segment.gripper:
+                                target.id, "+".join(motion.segments), off,
+                                np.round(arrived, 5).tolist(), np.round(end, 5).tolist())
+            if motion.gripper:
                 with self.account.measure("execution", target.id):
                     q = self.driver.current_q()
-                    if segment.gripper == "close":
+                    if motion.gripper == "close":
                         self.gripper.close(target, self.planner.fk(q))
                         holding = True
                     elif holding:  # opening on the item: it is placed, record it first
