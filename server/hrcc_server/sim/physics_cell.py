@@ -9,6 +9,8 @@ the execution returns ``aborted`` with the cause, like a controller's collision 
 
 from __future__ import annotations
 
+from bisect import bisect_right
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -17,7 +19,9 @@ from hrcc.frames import translation_matrix
 from hrcc.model import Component
 
 from ..drivers.results import ABORTED, ExecutionResult
+from ..planning.pick_place import motion_pieces
 from ..planning.robot import RobotModel
+from ..planning.timing import STREAM_PERIOD
 from .errors import DrawnErrors
 from .kinematic import KinematicRobot, joint_points
 from .physics import Box, PhysicsSite
@@ -79,7 +83,7 @@ class PhysicsRobot(KinematicRobot):
             self.physics.place_hand(self.physics.tcp(points[-1]))
             self.q = points[-1]
             return self.completed(joint_trajectory_msg)
-        stopped = self.physics.follow(points)
+        stopped = self.physics.follow(_Phased(points, approval, self.physics))
         if stopped is not None:
             self.q = points[stopped]
             return self._stopped()
@@ -89,6 +93,26 @@ class PhysicsRobot(KinematicRobot):
     def _stopped(self) -> ExecutionResult:
         failure = self.physics.failure
         return ExecutionResult(ABORTED, f"collision detected: {failure.detail}", failure.cause)
+
+
+class _Phased(Sequence):
+    """A motion's points; reading one puts the physics in the phase of the plan segment it
+    belongs to (a motion that runs several segments without stopping says when each starts:
+    ``pick_place.Motion.label``, the approval's last part)."""
+
+    def __init__(self, points: np.ndarray, approval: str, physics: PhysicsSite) -> None:
+        pieces = motion_pieces(approval.rsplit(":", 1)[-1])
+        self.points, self.physics = points, physics
+        self.names = [name for name, _ in pieces]
+        self.starts = [round(start / STREAM_PERIOD) for _, start in pieces]
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def __getitem__(self, index):
+        if len(self.names) > 1:
+            self.physics.phase = self.names[bisect_right(self.starts, index % len(self)) - 1]
+        return self.points[index]
 
 
 class PhysicsGripper:
