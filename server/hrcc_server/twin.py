@@ -7,6 +7,8 @@ Every change is published as an ``hrcc_msgs/TwinUpdate`` (``/hrcc/twin``) so tha
 mirror it, and every change is a plain method call, so that replaying the journal rebuilds it.
 
 Poses are world transforms of a component's pose indicator (``hrcc.grip.pose_indicator``).
+A perceived stack, or a detected component whose design stands on a fixed surface, seen within
+a few millimetres and degrees of standing on it, is taken to stand on it (``supports``).
 """
 
 from __future__ import annotations
@@ -27,8 +29,10 @@ from hrcc.stacks import MaterialStack, item_in_grip
 from hrcc.wire import AsBuiltSource, TwinEvent, mesh_to_msg
 
 from .adaptation import Obstacle
+from .supports import rest_on_support
 
 Publish = Callable[[dict[str, Any]], None]
+DESIGN_CONTACT = 0.001  # m: a design whose lowest point is this close to a surface stands on it
 
 
 @dataclass
@@ -81,8 +85,13 @@ class Twin:
 
     def detected(self, component_id: str, frame: np.ndarray, uncertainty: Any = None) -> None:
         """Perception found a component at ``frame``: it replaces its placeholder."""
-        self.component(component_id)
-        self.as_built[component_id] = np.asarray(frame, float)
+        component = self.component(component_id)
+        frame = np.asarray(frame, float)
+        if component.mesh is not None and component.role != Role.TARGET:
+            design = pose_indicator(component)
+            frame = self._resting(frame, component.mesh.transformed(invert(design)).vertices,
+                                  design[:3, :3], component.mesh.vertices, component_id)
+        self.as_built[component_id] = frame
         self.sources[component_id] = AsBuiltSource.SENSING
         covariance = (uncertainty or {}).get("position_covariance")
         self.position_covariance[component_id] = None if covariance is None else \
@@ -92,8 +101,12 @@ class Twin:
 
     def stack_seen(self, item_type: str, world_T_bottom: np.ndarray, quantity: int,
                    pitch: float) -> None:
+        item_mesh = self._item_mesh(item_type, self.model)
+        if item_mesh is not None:  # a stack piles along its z: upright on whatever it is on
+            world_T_bottom = self._resting(np.asarray(world_T_bottom, float),
+                                           item_mesh.vertices, np.eye(3))
         self.stacks[item_type] = MaterialStack(item_type, world_T_bottom, quantity, pitch,
-                                               item_mesh=self._item_mesh(item_type, self.model))
+                                               item_mesh=item_mesh)
         self._changed({"event": TwinEvent.STACK, "type": item_type, "quantity": int(quantity),
                        "bottom": frame_data_from_matrix(world_T_bottom), "pitch": pitch})
 
@@ -266,6 +279,19 @@ class Twin:
                               f"{text[:40]!r}")
         return MaterialStack(component.type, frame, quantity, pitch or 0.0127,
                              item_mesh=self._item_mesh(component.type, model))
+
+    def _resting(self, pose: np.ndarray, local_vertices: np.ndarray, attitude: np.ndarray,
+                 design_vertices: np.ndarray | None = None, own_id: str = "") -> np.ndarray:
+        """``pose`` as perceived, or resting on a fixed As-Built surface
+        (``supports.rest_on_support``): a stack seen 3 mm low is not in the floor. A
+        component rests only on a surface its design stands on (``design_vertices``)."""
+        lowest = None if design_vertices is None else float(design_vertices[:, 2].min())
+        supports = [c.mesh.vertices for c in self.model.by_role(Role.AS_BUILT)
+                    if c.mesh is not None and c.id != own_id and c.id not in self.as_built
+                    and (lowest is None
+                         or abs(float(c.mesh.vertices[:, 2].max()) - lowest) <= DESIGN_CONTACT)]
+        rested = rest_on_support(pose, local_vertices, attitude, supports)
+        return pose if rested is None else rested
 
     def _item_mesh(self, item_type: str, model: BimModel) -> MeshData | None:
         """One item of a stack, from the first Target of its type (None without one)."""
