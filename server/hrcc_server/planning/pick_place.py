@@ -17,6 +17,9 @@ segment            kind        motion                                        gri
 ``retreat``        Cartesian   back out ``approach`` m along the grip z axis
 =================  ==========  ============================================  =========
 
+Beside a neighbour (``PickPlaceOptions.side_clearance``) the pre-place pose also stands that
+far to the side away from it: the place and the retreat come in at a slant.
+
 A segment's gripper action happens at its end, and the robot stands still for the tool's
 ``gripper_dwell`` while it does. Between segments without a gripper action (lift, transfer,
 pre-place, place) the robot does not stop: they are executed as one ``Motion``, each segment
