@@ -13,9 +13,14 @@ Every case is planned twice in the same process: with the new timing and with to
 acceleration-limited, unbounded jerk); the validated paths are the same (timing comes after
 validation; the table counts it). Per task, at the same caps:
 
-* motion time (every segment, gripper dwells left out): ours (``time_parameterize``: smoothed
-  path, toppra + jerk filter or Ruckig) vs today's and vs toppra's time-optimal profile
-  (velocity, acceleration, TCP cap; no jerk limit) on the same smoothed curves;
+* motion time (every motion, gripper dwells left out): ours (``TaskPlan.motions``: each
+  segment's smoothed path timed by toppra + jerk filter or Ruckig, lift to place run as one
+  motion without stopping between them) vs today's (every segment from rest to rest) and vs
+  toppra's time-optimal profile (velocity, acceleration, TCP cap; no jerk limit) on the same
+  path: each single segment's smoothed curves, and for a motion through several segments the
+  path its stream follows (a B-spline on every fourth sample of the stream, split where the
+  robot stops);
+* junctions of that motion blended and those where the robot stops;
 * peak jerk per axis, finite differences of the 4 ms stream, against the configured limit;
 * planning + timing time per task (``TaskPlan.planning_time_s``), both ways.
 
@@ -34,8 +39,9 @@ from typing import Dict, List
 
 import numpy as np
 from hrcc_server.planning import cases
-from hrcc_server.planning.pick_place import PickPlaceOptions, TaskPlan
+from hrcc_server.planning.pick_place import Motion, PickPlaceOptions, TaskPlan
 from hrcc_server.planning.robot import RobotModel
+from hrcc_server.planning.smoothing import Curve, distinct
 from hrcc_server.planning.timing import (
     STREAM_PERIOD,
     StreamLimits,
@@ -60,7 +66,9 @@ class Tally:
     jerk_ours: List[np.ndarray] = field(default_factory=list)  # per task: peak |jerk| / limit
     jerk_today: List[np.ndarray] = field(default_factory=list)
     failures: List[str] = field(default_factory=list)
-    segments: Dict[str, List[float]] = field(default_factory=dict)  # name -> ours / today
+    segments: Dict[str, List[float]] = field(default_factory=dict)  # motion -> ours / today
+    blended: int = 0  # junctions of non-stop motions the robot passes without stopping
+    stopped: int = 0  # ... and those it stops at (a blend would collide or break a limit)
 
 
 def jerk_peaks(positions: np.ndarray, dt: float = STREAM_PERIOD) -> np.ndarray:
@@ -73,9 +81,9 @@ def measure(robot: RobotModel, plan: TaskPlan, today: TaskPlan, timing: TimingOp
             tally: Tally) -> None:
     """One task planned both ways (the same validated paths: timing comes after validation)."""
     limits = StreamLimits.of(robot, timing)
-    ours = sum(s.trajectory.duration for s in plan.segments)
+    ours = sum(m.trajectory.duration for m in plan.motions)
     optimal = sum(profile_duration(*toppra_profile(robot, curve, limits))
-                  for s in plan.segments for curve in s.trajectory.curves)
+                  for m in plan.motions for curve in motion_path(m))
     tally.ours.append(ours)
     tally.today.append(sum(s.trajectory.duration for s in today.segments))
     tally.toppra.append(optimal)
@@ -84,12 +92,38 @@ def measure(robot: RobotModel, plan: TaskPlan, today: TaskPlan, timing: TimingOp
     tally.same_paths += all(np.array_equal(a.path, b.path)
                             for a, b in zip(plan.segments, today.segments))
     for name, which in (("jerk_ours", plan), ("jerk_today", today)):
-        stream = np.vstack([s.trajectory.positions for s in which.segments])
-        getattr(tally, name).append(jerk_peaks(stream) / limits.jerk)
-    for ours_segment, today_segment in zip(plan.segments, today.segments):
-        if len(ours_segment.path) > 1:
-            tally.segments.setdefault(ours_segment.name, []).append(
-                ours_segment.trajectory.duration / today_segment.trajectory.duration)
+        getattr(tally, name).append(jerk_peaks(which.trajectory().positions) / limits.jerk)
+    for motion in plan.motions:
+        if len(motion.trajectory.positions) > 1:
+            before = sum(today.segment(n).trajectory.duration for n in motion.segments)
+            tally.segments.setdefault("+".join(motion.segments), []).append(
+                motion.trajectory.duration / before)
+        tally.blended += sum(1 for overlap in motion.overlaps if overlap > 0)
+        tally.stopped += sum(1 for overlap in motion.overlaps if overlap == 0)
+
+
+def motion_path(motion: Motion) -> List[Curve]:
+    """The curves a motion follows: a single segment's smoothed curves; for a motion through
+    several segments, between two places where it stands still, a cubic B-spline whose
+    control points are about every CONTROL_STEP-th sample of its stream (so close to the
+    stream that toppra is timed along the path the robot takes)."""
+    trajectory = motion.trajectory
+    if len(motion.segments) == 1:
+        return trajectory.curves
+    period, q = trajectory.period, trajectory.positions
+    stops = [round(start / period) for start, overlap in zip(motion.starts[1:],
+                                                            motion.overlaps) if overlap == 0]
+    curves = []
+    for first, last in zip([0] + stops, stops + [len(q) - 1]):
+        samples = distinct(q[first:last + 1])
+        picked = np.unique(np.append(np.arange(0, len(samples), CONTROL_STEP),
+                                     len(samples) - 1))
+        if len(picked) >= 4:
+            curves.append(Curve(samples[picked]))
+    return curves
+
+
+CONTROL_STEP = 4
 
 
 def case_list(count: int, rng: np.random.Generator) -> List[tuple]:
@@ -110,18 +144,21 @@ def case_list(count: int, rng: np.random.Generator) -> List[tuple]:
 
 
 def plot_transfer(robot: RobotModel, plan: TaskPlan, timing: TimingOptions, path: Path) -> None:
-    """Joint position, velocity, acceleration and jerk of one transfer, today's beside ours."""
+    """Joint position, velocity, acceleration and jerk of the motion that carries the item
+    (lift, transfer, pre-place, place), today's beside ours."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    segment = plan.segment("transfer")
+    motion = next(m for m in plan.motions if "transfer" in m.segments)
     limits = StreamLimits.of(robot, timing)
+    today = [piecewise_time_parameterize(robot, plan.segment(name).path, timing).sample(
+        STREAM_PERIOD)[1] for name in motion.segments]
     streams = {
-        "today (piecewise, acceleration-limited)":
-            piecewise_time_parameterize(robot, segment.path, timing).sample(STREAM_PERIOD)[1],
-        "new (smoothed, toppra + jerk filter)": segment.trajectory.positions,
+        "today (piecewise, acceleration-limited, stopping after each segment)":
+            np.vstack([today[0]] + [q[1:] for q in today[1:]]),
+        "new (smoothed, toppra + jerk filter, not stopping)": motion.trajectory.positions,
     }
     figure, axes = plt.subplots(4, 2, figsize=(12, 11), sharex="col", sharey="row")
     labels = ["position (rad, m)", "velocity (/s)", "acceleration (/s²)",
@@ -145,10 +182,14 @@ def plot_transfer(robot: RobotModel, plan: TaskPlan, timing: TimingOptions, path
             if column == 0:
                 ax.set_ylabel(labels[row])
             ax.grid(alpha=0.3)
-        axes[0, column].set_title(f"{title}: {len(q) * STREAM_PERIOD:.2f} s")
+        axes[0, column].set_title(f"{title}: {len(q) * STREAM_PERIOD:.2f} s", fontsize=9)
+    for start in motion.starts[1:]:  # where each segment starts in the new motion
+        for row in range(4):
+            axes[row, 1].axvline(start, color="grey", lw=0.6, ls=":")
     axes[0, 1].legend(loc="upper right", fontsize=8, ncols=2)
-    figure.suptitle(f"One transfer (drywall, task 1), 4 ms stream, finite differences; "
-                    f"TCP cap {timing.tcp_speed_cap} m/s; dashed: the jerk limits")
+    figure.suptitle(f"Lift, transfer, pre-place, place (drywall, task 1): 4 ms stream, finite "
+                    f"differences; TCP cap {timing.tcp_speed_cap} m/s\n"
+                    f"dashed: the jerk limits; dotted: where each segment starts")
     figure.tight_layout()
     tmp = path.with_suffix(".tmp.png")
     figure.savefig(tmp, dpi=90)
@@ -207,6 +248,8 @@ def report(console: Console, tallies: Dict[str, Tally], robot: RobotModel, args)
                       f"{ours:.1f} s", f"{today:.1f} s", f"{ours / today:.3f}x")
         table.add_row(study, "motion time (vs toppra, same smoothed path, no jerk limit)",
                       f"{ours:.1f} s", f"{optimal:.1f} s", f"{ours / optimal:.3f}x")
+        table.add_row(study, "junctions passed without stopping / stopped at",
+                      f"{t.blended} / {t.stopped}", "", "")
         for name, ratios in t.segments.items():
             table.add_row(study, f"  {name}: median time vs today's", "", "",
                           f"{statistics.median(ratios):.3f}x")
