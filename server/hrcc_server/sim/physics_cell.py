@@ -24,7 +24,7 @@ from ..planning.robot import RobotModel
 from ..planning.timing import STREAM_PERIOD
 from .errors import DrawnErrors
 from .kinematic import KinematicRobot, joint_points
-from .physics import Box, PhysicsSite
+from .physics import Box, Failure, PhysicsSite
 from .site import SimulatedSite
 
 
@@ -91,8 +91,17 @@ class PhysicsRobot(KinematicRobot):
         return self.completed(joint_trajectory_msg)
 
     def _stopped(self) -> ExecutionResult:
-        failure = self.physics.failure
-        return ExecutionResult(ABORTED, f"collision detected: {failure.detail}", failure.cause)
+        return stopped_by(self.physics.failure)
+
+
+def stop_reason(failure: Failure) -> str:
+    """What a motion the physics stopped says, like a controller's collision detection."""
+    return f"collision detected: {failure.detail}"
+
+
+def stopped_by(failure: Failure) -> ExecutionResult:
+    """The execution a contact failure ended: aborted, its kind the cause."""
+    return ExecutionResult(ABORTED, stop_reason(failure), failure.cause)
 
 
 class _Phased(Sequence):
