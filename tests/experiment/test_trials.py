@@ -1,5 +1,8 @@
 """Block trials through the real workflow, planner and perception in the physics site."""
 
+import math
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from hrcc_server.experiment.trials import (
@@ -7,6 +10,7 @@ from hrcc_server.experiment.trials import (
     _scanner,
     run_trial,
     stud_offset_for,
+    three_sigma_along,
 )
 from hrcc_server.planning.robot import RobotModel
 from hrcc_server.robot_server import HOME_RAIL
@@ -40,29 +44,51 @@ def test_a_wrong_adaptation_collides_with_the_stud(robot):
 
 def _stud_scan_error(robot, errors: ErrorModel, seed: int = 3) -> float:
     """|detected - true| of the stud (mm), from two views of its tag."""
+    return _stud_scan(robot, errors, seed)[0]
+
+
+def _stud_scan(robot, errors: ErrorModel, seed: int = 3, distance: float = 0.8,
+               count: int = 2) -> tuple[float, float]:
+    """|detected - true| of the stud (mm) from ``count`` views of its tag ``distance`` m
+    away, and the fused 3 sigma along the gap (mm)."""
     site = block_site(seed, GAP, 0.05, 0.002)
     drawn = errors.draw(seed)
     site.tag_errors = {i: drawn.tag_error(i) for i, _, _ in site.marker_poses()}
     cell = SimCell(site, robot)
     driver = KinematicRobot(robot.home(HOME_RAIL))
     settings = TrialSettings(GAP, True, seed, errors, "fused", aware=False)
-    setup = cell.scan_setup()
+    setup = replace(cell.scan_setup(), view_distance=distance)
     from hrcc_server.twin import Twin
     from hrcc_server.workflow.cell import CellPlanner
 
     twin = Twin()
     twin.load(site.design)
-    views = setup.scan_views(site.design, CellPlanner(robot).ik_flange(twin), driver.q)[:2]
+    views = setup.scan_views(site.design, CellPlanner(robot).ik_flange(twin), driver.q)[:count]
 
     def move_to(q):
         driver.q = np.asarray(q, float)
 
     scan = _scanner(robot, site, drawn, driver, settings, {}, lambda s: [])(move_to)
-    found = scan(views).components.get("stud")
+    result = scan(views)
+    found = result.components.get("stud")
     if found is None:  # so far off that the tag was not found (or its views were rejected)
-        return float("inf")
+        return float("inf"), float("inf")
     detected = found.world_T_component
-    return float(np.linalg.norm(detected[:3, 3] - site.truth["stud"][:3, 3])) * 1000
+    error = float(np.linalg.norm(detected[:3, 3] - site.truth["stud"][:3, 3])) * 1000
+    return error, three_sigma_along(result, "stud")
+
+
+def test_closer_views_shrink_the_hand_eye_turn_and_the_fusion_says_so(robot):
+    """A hand-eye rotation alone (0.5 degrees): its error at the tag is its angle times the
+    view's distance, so three views from 0.45 m land nearer the truth than three from 0.8 m,
+    and the fused 3 sigma (its systematic floor per view's lever) is smaller by about as much."""
+    turned = replace(ErrorModel.none(), handeye_deg=0.5)
+    far_error, far_sigma = _stud_scan(robot, turned, distance=0.8, count=3)
+    near_error, near_sigma = _stud_scan(robot, turned, distance=0.45, count=3)
+    assert near_error < 0.75 * far_error, (near_error, far_error)
+    assert near_sigma < 0.7 * far_sigma, (near_sigma, far_sigma)
+    # honest: the floor is what the turn does at that distance, not less
+    assert near_sigma > 3 * math.radians(0.5) * 0.45 * 1000 * 0.6
 
 
 SOURCES = ("focal_rel", "principal_px", "handeye_mm", "handeye_deg", "joint_offset_deg",

@@ -44,7 +44,7 @@ TCP_SPEED = 0.14  # m/s: the paper ran the block case at 7 % (140 mm/s)
 GAP_DIRECTION = np.array([1.0, 0.0, 0.0])  # the line of blocks runs +x away from the stud
 PERCEPTIONS = ("single", "fused", "truth")
 MORE_VIEWS_ROUNDS = 2
-VIEW_LEVER = 0.9  # m from the flange to a tag in view (0.8 m view distance + the mount)
+CLOSE_VIEW_DISTANCE = 0.45  # m: the extra views, closer than the scan's 0.8 m (a shorter lever)
 
 
 @dataclass(frozen=True)
@@ -187,9 +187,11 @@ def _scanner(robot: RobotModel, site: SimulatedSite, drawn: DrawnErrors, driver:
         camera, lambda q: drawn.moved(robot.frame_pose(drawn.true_q(q), "flange")),
         setup.flange_T_camera @ drawn.mount_error, driver.current_q,
         np.random.default_rng([settings.seed, 16]))
+    # The hand-eye error is a turn of the camera about itself (sim.errors): a tag d m away
+    # moves by its angle x d, so the fusion's floor follows each view's own distance.
     fusion = FusionSettings(systematic_position_std=known_systematic_std(model),
                             systematic_rotation_std=math.radians(model.handeye_deg),
-                            weigh_systematic=True)
+                            weigh_systematic=True, mount_lever=0.0)
     base = replace(setup, views_per_marker=_views_per_marker(settings))
 
     def factory(move_to, grabbing=contextlib.nullcontext):
@@ -214,12 +216,12 @@ def _scanner(robot: RobotModel, site: SimulatedSite, drawn: DrawnErrors, driver:
 
 def known_systematic_std(model: ErrorModel) -> float:
     """What the cell knows of its own calibration (its reports, not the drawn values): the
-    1-sigma error every view of a tag shares, per axis: hand-eye, robot accuracy at the view,
-    tag placement (m). Averaging views cannot remove it."""
+    1-sigma error every view of a tag shares, per axis, whatever its distance: hand-eye
+    translation, robot accuracy at the view, tag placement (m). Averaging views cannot remove
+    it; the hand-eye rotation's share, which grows with the distance, the fusion adds per view
+    (``FusionSettings.mount_lever``)."""
     robot_mm = math.hypot(model.rail_offset_mm, 2.5 * math.radians(model.joint_offset_deg) * 1e3)
-    turned_mm = VIEW_LEVER * math.radians(model.handeye_deg) * 1e3  # the mount's tilt, at the tag
-    return math.sqrt(model.handeye_mm ** 2 + turned_mm ** 2 + robot_mm ** 2
-                     + model.tag_mm ** 2) * 1e-3
+    return math.sqrt(model.handeye_mm ** 2 + robot_mm ** 2 + model.tag_mm ** 2) * 1e-3
 
 
 def three_sigma_along(result: ScanResult, component: str,
@@ -235,9 +237,11 @@ def _more_views_while_unsure(result: ScanResult, base: ScanSetup, scanner_for, v
                              gap: float, fusion: FusionSettings,
                              record: dict[str, Any]) -> ScanResult:
     """Uncertainty-aware: while the stud's 3 sigma along the gap exceeds the gap, look at its
-    tag from more directions and fuse everything seen so far. (Averaging shrinks the random
-    part only; what every view shares stays, and the suggestion then says so.)"""
-    wider = replace(base, look_at=[], views_per_marker=6,
+    tag from closer and from more directions and fuse everything seen so far. Averaging
+    shrinks the random part only; closer views also shrink the hand-eye rotation's share (its
+    lever), and the fusion weighs them so; what every view shares whatever its distance
+    stays, and the suggestion then says so."""
+    wider = replace(base, look_at=[], views_per_marker=6, view_distance=CLOSE_VIEW_DISTANCE,
                     tilts_deg=(0.0, 10.0, 20.0, 30.0, 40.0), azimuths=8)
     observations = list(result.observations) + list(result.rejected)
     for _ in range(MORE_VIEWS_ROUNDS):

@@ -194,6 +194,10 @@ class FusionSettings:
     # also weigh each view with the systematic floor (not only report it): views that disagree
     # by more than their pixels explain are then averaged, not reconciled along weak axes
     weigh_systematic: bool = False
+    # m from the camera back to the flange, when set: the systematic rotation (hand-eye) moves
+    # a tag seen from d m by rotation x (d + this), per view, on top of systematic_position_std
+    # (closer views shrink it); None: systematic_position_std holds it for every view alike
+    mount_lever: Optional[float] = None
 
 
 def fuse(
@@ -259,7 +263,8 @@ def _fuse_group(group: List[Observation], settings: FusionSettings, pixel_sigma:
     weighted = [_with_systematic(o, settings, pixel_sigma) for o in inliers]
     pose, information, chi2 = _rigid_fit(weighted, _initial_pose(weighted))
     outliers = [o for o in group if not any(o is i for i in inliers)]
-    uncertainty = _uncertainty(information, chi2, len(inliers), pixel_sigma, settings)
+    uncertainty = _uncertainty(information, chi2, len(inliers), pixel_sigma, settings,
+                               _shared_position_std(inliers, settings))
     return pose, replace(uncertainty, rejected=len(outliers)), inliers, outliers
 
 
@@ -272,7 +277,7 @@ def _with_systematic(obs: Observation, settings: FusionSettings,
     rotation turns each view's error its own way) are reconciled along their weak depth axes:
     a tag seen from three tilts fused 9 mm below all three readings, each within 1.4 mm.
     """
-    position = (settings.systematic_position_std / pixel_sigma) ** 2
+    position = (_systematic_position_std(obs, settings) / pixel_sigma) ** 2
     rotation = (settings.systematic_rotation_std / pixel_sigma) ** 2
     if not settings.weigh_systematic or (position == 0.0 and rotation == 0.0):
         return obs
@@ -280,6 +285,26 @@ def _with_systematic(obs: Observation, settings: FusionSettings,
     return replace(obs, pose_covariance=obs.pose_covariance + floor,
                    position_covariance=obs.position_covariance + np.eye(3) * position,
                    rotation_covariance=obs.rotation_covariance + np.eye(3) * rotation)
+
+
+def _systematic_position_std(obs: Observation, settings: FusionSettings) -> float:
+    """1-sigma per axis (m) of what this view shares with every other: with a mount lever,
+    the hand-eye rotation times this view's lever on top of the fixed part."""
+    if settings.mount_lever is None:
+        return settings.systematic_position_std
+    turned = settings.systematic_rotation_std * (obs.distance + settings.mount_lever)
+    return math.hypot(settings.systematic_position_std, turned)
+
+
+def _shared_position_std(inliers: List[Observation], settings: FusionSettings) -> float:
+    """The systematic floor of the fused position: each view's own floor, averaged as the
+    fit weighs them (1/floor^2), as if fully correlated (one hand-eye error, the same sign):
+    the conservative reading, which averaging views cannot lower below the closest view's."""
+    floors = np.array([_systematic_position_std(o, settings) for o in inliers])
+    if not len(floors) or floors.min() <= 0.0:
+        return settings.systematic_position_std
+    weights = 1.0 / floors**2
+    return float((weights * floors).sum() / weights.sum())
 
 
 def _initial_pose(inliers: List[Observation]) -> np.ndarray:
@@ -420,6 +445,7 @@ def _uncertainty(
     count: int,
     pixel_sigma: float,
     settings: FusionSettings,
+    shared_position_std: float,
 ) -> Uncertainty:
     """Covariance of the fit, inflated if the views disagree more than their noise predicts.
 
@@ -434,7 +460,7 @@ def _uncertainty(
         birge = np.maximum(1.0, np.median(chi2, axis=0) / expected)
     scale = np.sqrt(np.repeat(birge, 3))
     covariance = pixel_sigma**2 * _inverse(information) * np.outer(scale, scale)
-    position_cov = covariance[3:, 3:] + np.eye(3) * settings.systematic_position_std**2
+    position_cov = covariance[3:, 3:] + np.eye(3) * shared_position_std**2
     rotation_variance = (
         float(np.trace(covariance[:3, :3])) + 3 * settings.systematic_rotation_std**2
     )
