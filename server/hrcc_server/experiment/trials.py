@@ -277,7 +277,8 @@ def _judge_placements(result: TrialResult, physics, site: SimulatedSite, report)
         result.placements += 1
     failure = physics.failure
     if failure is not None:
-        result.failure, result.detail = failure.cause, failure.detail
+        result.failure = failure.cause
+        result.detail = f"{failure.detail} ({failure.phase})" if failure.phase else failure.detail
         if failure.phase in ("release", "retreat"):
             result.placements = max(0, result.placements - 1)
     elif result.failure is None and result.placements < len(site.design.targets_in_order()):
