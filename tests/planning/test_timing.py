@@ -146,3 +146,53 @@ def test_between_samples_the_stream_stays_within_the_limits(robot):
         between = ((2 * s**3 - 3 * s**2 + 1) * p[:-1] + (s**3 - 2 * s**2 + s) * h * v[:-1]
                    + (-2 * s**3 + 3 * s**2) * p[1:] + (s**3 - s**2) * h * v[1:])
         assert np.all(between >= robot.limits.lower) and np.all(between <= robot.limits.upper)
+
+
+def _on_the_pieces(states, pieces, tolerance=1e-9):
+    """True when every state lies on one of the straight ``pieces`` ((a, b) pairs)."""
+    for q in states:
+        if not any(np.linalg.norm(q - (a + np.clip((q - a) @ (b - a) / ((b - a) @ (b - a)),
+                                                   0, 1) * (b - a))) <= tolerance
+                   for a, b in pieces):
+            return False
+    return True
+
+
+def test_a_junction_is_passed_without_stopping_where_it_may_and_stopped_at_where_not(robot):
+    """Two segments, the rail then A3: started while the first slows down, the robot does
+    not stop between them, every 4 ms sample within every limit; in a world where only the
+    validated pieces are free (the corner's inside taken), the blend is refused and the robot
+    stops at the junction (both parts overlap at most where they stand still)."""
+    from hrcc_server.planning.timing import JUNCTION_TOLERANCE, overlapped
+
+    a = np.array([1.0, 0.0, -1.5708, 1.5708, 0.0, 0.8, 0.0])
+    b, c = a.copy(), a.copy()
+    b[0] += 0.6
+    c[0], c[3] = b[0], a[3] + 0.5
+    options = TimingOptions(1.0, 1.0)
+    parts = [time_parameterize(robot, np.array(p), options) for p in ((a, b), (b, c))]
+    alone = sum(p.duration for p in parts)
+
+    merged, starts, overlaps = overlapped(robot, parts, options, lambda k, states: True)
+    assert overlaps[0] > 0 and merged.duration < alone - 0.1
+    times, q, _ = _check_limits(robot, merged, 1.0, 1.0)
+    np.testing.assert_array_equal(q[0], a)
+    np.testing.assert_array_equal(q[-1], c)
+    assert np.min(np.linalg.norm(q - b, axis=1)) > 1e-3  # it does not stop at b ...
+    tcp = robot.tcp_positions(q)
+    near = np.linalg.norm(tcp - robot.tcp_positions(b[None]), axis=1).min()
+    assert near <= JUNCTION_TOLERANCE  # ... but passes near it
+
+    asked = []
+
+    def pieces_only(k, states):
+        asked.append(len(states))
+        return _on_the_pieces(states, [(a, b), (b, c)])
+
+    blocked, _, kept = overlapped(robot, parts, options, pieces_only)
+    assert asked and kept[0] < overlaps[0]  # (at most the samples both stand still)
+    _check_limits(robot, blocked, 1.0, 1.0)
+    assert blocked.duration >= alone - 0.05
+    # It stays on the validated pieces, through b: the corner is not cut.
+    assert _on_the_pieces(blocked.positions, [(a, b), (b, c)], 1e-7)
+    assert np.min(np.linalg.norm(blocked.positions - b, axis=1)) < 1e-6
