@@ -11,6 +11,7 @@ from hrcc_server.planning.pick_place import (
     PickPlaceOptions,
     PickPlaceRequest,
     add_placed_item,
+    motion_pieces,
     plan_pick_and_place,
     stack_request,
 )
@@ -96,6 +97,10 @@ def _assert_task_valid(robot, oracle, tools, case, request, plan):
             assert near <= JUNCTION_TOLERANCE, (ended.name, near)
             if count == 0:
                 np.testing.assert_array_equal(stream[begin], begun.path[0])
+        # Its label (the end of its approval token) gives back its segments and their starts.
+        pieces = motion_pieces(motion.label)
+        assert [name for name, _ in pieces] == list(motion.segments)
+        np.testing.assert_allclose([t for _, t in pieces], motion.starts, atol=5e-4)
         # Each segment's share of the stream is where the motion is at that time.
         for name, start in zip(motion.segments, motion.starts):
             share = plan.segment(name).trajectory.positions
