@@ -54,8 +54,9 @@ def physics_site(site: SimulatedSite, robot: RobotModel, drawn: DrawnErrors,
 
 def phase_of(approval: str) -> str:
     """What the robot is doing in a motion approved as ``approval``: the plan segment's name
-    the workflow appends (``<prompt id>:<segment>``)."""
-    return approval.rsplit(":", 1)[-1]
+    the workflow appends (``<prompt id>:<segment>``); of a motion through several segments
+    (``pick_place.Motion.label``), the first one's (the phase it starts in)."""
+    return motion_pieces(approval.rsplit(":", 1)[-1])[0][0]
 
 
 class PhysicsRobot(KinematicRobot):
