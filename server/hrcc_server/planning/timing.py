@@ -596,12 +596,12 @@ def overlapped(robot: RobotModel, parts: Sequence[Trajectory], options: TimingOp
     that does not stop between two of them where it need not: the next part starts while the
     previous one still slows down, the two streams added up (what a robot controller's
     approximate positioning does). The overlap at each junction is the longest tried (at most
-    half of either part) that keeps every limit of ``options`` on every 4 ms sample, passes
-    the TCP within ``JUNCTION_TOLERANCE`` of the junction and for which ``valid(k, states)``
-    says the blended states between parts k and k + 1 are collision-free; with none, the
-    robot stops there. Returns the stream, the sample at which each part starts and the
-    samples of each junction's overlap (the blended states are the first ones of the next
-    part)."""
+    half of either part) that keeps the joint range and every limit of ``options`` on every
+    4 ms sample, passes the TCP within ``JUNCTION_TOLERANCE`` of the junction and for which
+    ``valid(k, states)`` says the blended states between parts k and k + 1 are
+    collision-free; with none, the robot stops there. Returns the stream, the sample at
+    which each part starts and the samples of each junction's overlap (the blended states
+    are the first ones of the next part)."""
     limits = StreamLimits.of(robot, options)
     q, starts, overlaps = parts[0].positions, [0], []
     for k, part in enumerate(parts[1:]):
@@ -611,6 +611,7 @@ def overlapped(robot: RobotModel, parts: Sequence[Trajectory], options: TimingOp
         starts.append(len(q) - n)
         overlaps.append(n)
         q = np.vstack([q[:len(q) - n], q[len(q) - n:] + (p[:n] - joint), p[n:]])
+    # (The blends are within the joint range: this removes rounding, as in ``_timed``.)
     q = np.clip(q, robot.limits.lower, robot.limits.upper)
     curves = [c for part in parts for c in part.curves]
     return (Trajectory(list(parts[0].joint_names), q, parts[0].period, curves,
@@ -632,7 +633,8 @@ def _overlap(robot: RobotModel, q: np.ndarray, p: np.ndarray, since: int,
                                at_rest=False)
         near = np.min(np.linalg.norm(_tracked_points(robot, blend, None)[:, 0] - joint_tcp,
                                      axis=1))
-        if max(excess.values()) <= 1.0 and near <= JUNCTION_TOLERANCE and valid(
+        within = np.all(blend >= robot.limits.lower) and np.all(blend <= robot.limits.upper)
+        if max(excess.values()) <= 1.0 and near <= JUNCTION_TOLERANCE and within and valid(
                 np.vstack([q[len(q) - n - 1:len(q) - n], blend, p[n:n + 1]])):
             return n
         n = int(n * OVERLAP_SHRINK)
