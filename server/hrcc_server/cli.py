@@ -57,6 +57,13 @@ def register(subparsers: Any) -> None:
                        help="simulated site the synthetic camera sees (default drywall); none: "
                        "a real cell, the design stands in for the as-built site")
     robot.add_argument("--seed", type=int, default=0, help="draws the simulated site's deviation")
+    robot.add_argument("--physics", action="store_true",
+                       help="with --sim blocks: the site is a MuJoCo physics following the "
+                       "simulated controller cycle by cycle; a contact failure stops the robot "
+                       "(docs/experiments.md)")
+    robot.add_argument("--errors", default="none", metavar="default|none|FILE.toml",
+                       help="with --physics: the cell's errors drawn from --seed, as in hrcc "
+                       "experiment (default none: the nominal cell)")
     robot.add_argument("--approve", choices=("remote", "auto", "terminal"), default="remote",
                        help="who answers the robot's questions: any rosbridge client (default), "
                        "nobody (auto: accept every suggestion), or this console")
@@ -90,7 +97,8 @@ def serve(args: argparse.Namespace) -> int:
         config=config, scenario=None if args.sim == "none" else args.sim, seed=args.seed,
         policy=args.approve, journal=args.journal, tcp_speed_cap=args.tcp_speed,
         mesh_port=None if args.no_mesh_server else args.mesh_port,
-        config_dir=Path(args.config).resolve().parent if args.config else None))
+        config_dir=Path(args.config).resolve().parent if args.config else None,
+        physics=args.physics, errors=args.errors))
     secret = config["bridge"].auth_secret
     companions = [embedded_gui(gui_settings(args, "", secret))] if args.gui else []
     asyncio.run(run_until_signal(server.app, companions))

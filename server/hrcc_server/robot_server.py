@@ -2,8 +2,10 @@
 
 ``build_server(options)`` is what ``hrcc serve`` runs as a daemon and what ``hrcc demo`` embeds.
 By default the robot is the simulated cell (``--sim drywall|blocks``): a simulated site, the
-synthetic camera and the real RSI driver against the simulated KUKA controller. A real robot is
-``[driver] controller = "rsi"`` in the config and no ``--sim``: nothing else changes.
+synthetic camera and the real RSI driver against the simulated KUKA controller; with
+``physics`` the block site is the MuJoCo physics following the controller
+(``sim.served_physics``). A real robot is ``[driver] controller = "rsi"`` in the config and no
+``--sim``: nothing else changes.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from .planning.robot import RobotModel
 from .planning.timing import TimingOptions
 from .ros_view import RosViewNode
 from .sim.cell import SimCell
+from .sim.errors import DrawnErrors, ErrorModel
 from .sim.site import SCENARIOS, SimulatedSite, make_site
 from .twin import Twin
 from .workflow.cell import CellPlanner, LoggingGripper, SimulatedGripper
@@ -63,11 +66,28 @@ class ServerOptions:
     mesh_port: int | None = None  # compas_fab's HTTP file server (hrcc serve: 9190); None: off
     settings: WorkflowSettings = field(default_factory=WorkflowSettings)
     config_dir: Path | None = None  # files named in the config are relative to it
+    physics: bool = False  # the block site in MuJoCo, following the simulated controller
+    errors: str = "none"  # with physics: the error model, default|none|FILE.toml
+    error_model: ErrorModel = field(init=False, repr=False)  # read from ``errors``
 
     def __post_init__(self) -> None:
         if self.scenario is not None and self.scenario not in SCENARIOS:
             raise HrccError(f"unknown scenario {self.scenario!r}; choose one of "
                             f"{', '.join(SCENARIOS)}", 2)
+        if self.physics and self.scenario != "blocks":
+            raise HrccError(f"--physics needs --sim blocks, not --sim "
+                            f"{self.scenario or 'none'}: only the block site has a physics "
+                            "(the drywall frame's magnets are not modelled)", 2)
+        if self.errors != "none" and not self.physics:
+            raise HrccError(f"--errors {self.errors} draws the physics site's errors: it "
+                            "needs --physics", 2)
+        if self.physics and self.config["driver"].controller != "sim":
+            raise HrccError("--physics follows the simulated controller: the config's "
+                            f"[driver] controller is {self.config['driver'].controller!r}", 2)
+        try:
+            self.error_model = ErrorModel.named(self.errors)
+        except HrccError as exc:
+            raise HrccError(f"--errors: {exc.message}", 2) from None
         if self.policy not in POLICIES:
             raise HrccError(f"unknown approval policy {self.policy!r}; choose one of "
                             f"{', '.join(POLICIES)}", 2)
@@ -83,6 +103,7 @@ class RobotServer:
     robot: RobotModel
     site: SimulatedSite | None
     journal: Journal | None
+    physics: Any = None  # sim.served_physics.ServedPhysics with --physics
 
 
 def build_server(options: ServerOptions) -> RobotServer:
@@ -90,18 +111,23 @@ def build_server(options: ServerOptions) -> RobotServer:
     robot = RobotModel.load()
     journal = Journal(options.journal) if options.journal else None
     site = make_site(options.scenario, options.seed) if options.scenario else None
+    drawn = options.error_model.draw(options.seed)  # the site's truth; none: nominal
+    if site is not None and options.errors != "none":
+        site.tag_errors = {i: drawn.tag_error(i) for i, _, _ in site.marker_poses()}
     app = ServerApp(options.config)
     driver = DriverNode(options.config["driver"],
                         home_q=[float(v) for v in _start_pose(robot, site, journal)])
     timing = TimingOptions(speed_override=options.speed_override,
                            tcp_speed_cap=options.tcp_speed_cap)
     planner = CellPlanner(robot, PickPlaceOptions(timing=timing))
-    scanning = _scanning(options, robot, site, app, driver, planner) if options.scan else None
+    world = _physics(site, robot, drawn, driver) if options.physics else None
+    scanning = _scanning(options, robot, site, app, driver, planner,
+                         None if options.errors == "none" else drawn) if options.scan else None
 
     def snapshots() -> dict[str, Any]:
         out: dict[str, Any] = {ROBOT_SNAPSHOT: driver.current_q().tolist()}
         if site is not None:
-            out[SITE_SNAPSHOT] = site.state()
+            out[SITE_SNAPSHOT] = site.state() if world is None else world.state()
         return out
 
     def make_workflow(twin: Twin, publish: Callable[[str, dict], None],
@@ -109,15 +135,17 @@ def build_server(options: ServerOptions) -> RobotServer:
         """Called by the workflow node when it starts, once the twin and the bus exist."""
         status_line = _StatusLine()
         scanner, scan_qs = scanning(twin) if scanning is not None else (None, None)
-        workflow = Workflow(twin, planner, driver,
-                            SimulatedGripper(site) if site is not None else LoggingGripper(),
-                            make_decider(options.policy, status_line), publish, journal_,
+        workflow = Workflow(twin, planner, driver if world is None else world,
+                            _gripper(site, world), make_decider(options.policy, status_line),
+                            publish, journal_,
                             scanner, scan_qs, options.settings, snapshots)
         status_line.workflow = workflow
         return workflow
 
     node = WorkflowNode(make_workflow, journal, options.policy)
     app.add_node(driver)  # first: the workflow reads the robot when it resumes
+    if world is not None:
+        app.add_node(world)  # follows the controller the driver node started
     app.add_node(node)
     app.add_node(RosViewNode(node.twin.snapshot))  # the same twin for ROS tools
     moveit = Facade(robot, lambda: planner.scene(node.twin), driver.current_q)
@@ -126,11 +154,30 @@ def build_server(options: ServerOptions) -> RobotServer:
     if options.mesh_port is not None:
         app.add_node(FileServerNode(description_files(), options.config["bridge"].host,
                                     options.mesh_port))
-    app.add_node(HealthNode({
-        "bridge": bridge_part(app.bridge), "driver": driver_part(driver),
-        "camera": _camera_part(options, site, app), "workflow": workflow_part(node)},
-        task_of(node)))
-    return RobotServer(app, node, driver, robot, site, journal)
+    parts = {"bridge": bridge_part(app.bridge), "driver": driver_part(driver),
+             "camera": _camera_part(options, site, app), "workflow": workflow_part(node)}
+    if world is not None:
+        parts["physics"] = world.health
+    app.add_node(HealthNode(parts, task_of(node)))
+    return RobotServer(app, node, driver, robot, site, journal, world)
+
+
+def _physics(site: SimulatedSite | None, robot: RobotModel, drawn: DrawnErrors,
+             driver: DriverNode) -> Any:
+    """The block site in MuJoCo, fed by the simulated controller (mujoco loads only here)."""
+    from .sim.physics_cell import physics_site
+    from .sim.served_physics import ServedPhysics
+
+    assert site is not None  # ServerOptions allows physics with the block site only
+    return ServedPhysics(site, physics_site(site, robot, drawn), drawn, driver)
+
+
+def _gripper(site: SimulatedSite | None, world: Any) -> Any:
+    if world is not None:
+        from .sim.served_physics import ServedGripper
+
+        return ServedGripper(world)
+    return SimulatedGripper(site) if site is not None else LoggingGripper()
 
 
 def _camera_part(options: ServerOptions, site: SimulatedSite | None, app: ServerApp) -> Any:
@@ -160,11 +207,12 @@ Scanning = Callable[[Twin], tuple[Callable[..., Any], Callable[[], list[np.ndarr
 
 
 def _scanning(options: ServerOptions, robot: RobotModel, site: SimulatedSite | None,
-              app: ServerApp, driver: DriverNode, planner: CellPlanner) -> Scanning | None:
+              app: ServerApp, driver: DriverNode, planner: CellPlanner,
+              drawn: DrawnErrors | None = None) -> Scanning | None:
     """The scanner and its views for a twin: the simulated camera, the configured real one, or
     none (a real cell without ``[perception]``: the design stands in for the site)."""
     if site is not None:
-        sim_cell = SimCell(site, robot)
+        sim_cell = SimCell(site, robot, drawn=drawn)  # drawn: the camera as it truly is
 
         def simulated(twin: Twin) -> tuple[Callable[..., Any], Callable[[], list[np.ndarray]]]:
             def scan_qs() -> list[np.ndarray]:

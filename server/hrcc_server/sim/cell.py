@@ -20,6 +20,7 @@ from ..perception.sources import SyntheticImageSource
 from ..perception.synthetic import SyntheticCamera
 from ..planning.robot import RobotModel
 from ..workflow.scanning import ScanSetup, nominal_mount
+from .errors import DrawnErrors
 from .site import SimulatedSite
 
 # The paper's gripper camera as the benchmark states it: 1280x720, fx = 900.
@@ -34,6 +35,9 @@ class SimCell:
     site: SimulatedSite
     robot: RobotModel
     camera: CameraModel = SIM_CAMERA
+    # The world as it truly is against the robot's nominal belief (true camera, hand-eye,
+    # kinematics, image noise and blur); None: the nominal ones, the synthetic camera's noise.
+    drawn: DrawnErrors | None = None
 
     @property
     def markers(self) -> MarkerConfig:
@@ -47,10 +51,22 @@ class SimCell:
 
     def synthetic_source(self, joint_positions: Callable[[], Sequence[float]],
                          seed: int = 0) -> SyntheticImageSource:
-        camera = SyntheticCamera(self.camera, self.site.marker_poses())
-        return SyntheticImageSource.mounted(
-            camera, lambda q: self.robot.frame_pose(q, "flange"), nominal_mount(self.robot),
-            joint_positions, np.random.default_rng(seed))
+        drawn, mount = self.drawn, nominal_mount(self.robot)
+        if drawn is None:
+            camera = SyntheticCamera(self.camera, self.site.marker_poses())
+        else:
+            camera = SyntheticCamera(drawn.true_camera(self.camera), self.site.marker_poses(),
+                                     noise=drawn.model.image_noise,
+                                     blur=drawn.model.image_blur_px)
+            mount = mount @ drawn.mount_error
+
+        def fk_flange(q: Sequence[float]) -> np.ndarray:
+            if drawn is None:
+                return self.robot.frame_pose(q, "flange")
+            return drawn.moved(self.robot.frame_pose(drawn.true_q(q), "flange"))
+
+        return SyntheticImageSource.mounted(camera, fk_flange, mount, joint_positions,
+                                            np.random.default_rng(seed))
 
     def scanner_factory(self, joint_positions: Callable[[], Sequence[float]]
                         ) -> Callable[..., Any]:

@@ -1,0 +1,310 @@
+"""The physics site behind a served robot: ``hrcc serve --sim blocks --physics``.
+
+The world follows the robot as its controller moves it. Every 4 ms cycle the simulated KUKA
+controller applied (the joints it reports in its next datagram) is streamed, in order, into the
+MuJoCo block site (``sim.physics``) by a thread of the server process, off the asyncio loop;
+the RSI loop and the controller run in processes of their own. The jaws close and open there
+between motions (:class:`ServedGripper`, the experiment's :class:`PhysicsGripper` in step with
+the stream).
+
+A contact failure (``physics.CAUSES``) stops the robot as a controller's collision detection
+would: the feed asks the driver to abort the running motion with the cause
+(``RsiDriver.abort``: a stop along the path within the axes' limits, the execution returned
+``aborted``, its kind the cause), and the workflow asks what to do, naming it. A failure while
+the jaws act ends the next motion before it moves. Where the blocks really are is read from the
+physics: the site's state (the journal's snapshots) carries their settled poses, while the
+as-built records stay the robot's own measure at release, as on a real cell.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import threading
+import time
+from bisect import bisect_right
+from collections import deque
+from collections.abc import Iterator
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+from hrcc.model import Component
+
+from ..bridge import Bus
+from ..drivers.mapping import JointMapping
+from ..drivers.node import DriverNode
+from ..drivers.results import ABORTED, COMPLETED, PLANNING_JOINTS, ExecutionResult
+from ..planning.pick_place import motion_pieces
+from .errors import DrawnErrors
+from .physics import CYCLE, Failure, PhysicsSite
+from .physics_cell import PhysicsGripper, phase_of, stop_reason, stopped_by
+from .site import SimulatedSite
+
+LOG = logging.getLogger("hrcc.physics")
+POLL_S = 0.02  # s between takes of the controller's new cycles (5 cycles at 4 ms)
+COSTS_KEPT = 4096  # takes whose cost per cycle is kept for the percentiles
+CHUNK = 5  # cycles stepped before the interpreter is offered to other threads
+
+
+class ServedPhysics:
+    """A server node: the physics site fed by the simulated controller's cycles; also the
+    driver port the workflow drives (the driver node's, with the physics' collision stops)."""
+
+    def __init__(self, site: SimulatedSite, physics: PhysicsSite, drawn: DrawnErrors,
+                 driver: DriverNode) -> None:
+        self.site, self.physics, self.drawn, self.driver = site, physics, drawn, driver
+        mapping = JointMapping(driver.driver_config)
+        self._mapping = mapping
+        self._order = [list(mapping.joint_names).index(name) for name in PLANNING_JOINTS]
+        self._lock = threading.RLock()  # the physics is stepped by one thread at a time
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._seen = 0  # the next controller cycle to step
+        self._moving = False  # an execution is running
+        self._motion_failure: Failure | None = None  # the first in the running execution
+        self._pending: Failure | None = None  # from a gripper action: ends the next motion
+        self._pieces: list[tuple[str, float]] = []  # the motion's segments, when each starts
+        self._motion_first = 0  # the controller cycle the running motion began at
+        self._failure_cycle = 0  # the controller cycle its failure was found in
+        self.failures: deque[Failure] = deque(maxlen=100)  # every failure, latest last
+        self.cycles = 0  # controller cycles stepped
+        self.missed = 0  # cycles the feed fell too far behind to get
+        self.seconds = 0.0  # wall time spent stepping them (waits for the GIL included)
+        self.cpu_seconds = 0.0  # this thread's CPU time for them
+        self.costs: deque[float] = deque(maxlen=COSTS_KEPT)  # wall s per cycle, per take
+        self.most_behind = 0  # cycles in the largest batch (how far the world lagged)
+        self.last_take = 0.0
+
+    # -- the node's life ---------------------------------------------------------------------
+
+    async def start(self, bus: Bus) -> None:
+        """After the driver node: its simulated controller is running."""
+        if self.driver.sim is None:
+            raise RuntimeError("the physics follows the simulated controller: none runs")
+        first, rows = await asyncio.to_thread(self.driver.sim.positions_since, 0)
+        self._seen = first + len(rows)
+        self.physics.place_hand(self.physics.tcp(self.driver.current_q()))
+        self._thread = threading.Thread(target=self._run, name="hrcc-physics", daemon=True)
+        self._thread.start()
+
+    async def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            await asyncio.to_thread(self._thread.join, 5)
+        LOG.info("physics: %s", self.summary())
+
+    def _run(self) -> None:
+        while not self._stop.wait(POLL_S):
+            try:
+                self.catch_up()
+            except Exception:  # noqa: BLE001 - the controller stopping ends the feed quietly
+                if not self._stop.is_set():
+                    LOG.exception("physics: the feed failed")
+                return
+
+    # -- following the controller ----------------------------------------------------------
+
+    def catch_up(self) -> None:
+        """Step every cycle the controller applied since the last take."""
+        with self._lock:
+            first, rows = self.driver.sim.positions_since(self._seen)
+            self.last_take = time.monotonic()
+            self.missed += max(0, first - self._seen)
+            self._seen = first + len(rows)
+            if not rows:
+                return
+            began, cpu = time.perf_counter(), time.thread_time()
+            qs = self._mapping.to_model(np.array(rows))[:, self._order]
+            failures = self._stream(qs, first)
+            spent = time.perf_counter() - began
+            self.cycles += len(rows)
+            self.seconds += spent
+            self.cpu_seconds += time.thread_time() - cpu
+            self.costs.append(spent / len(rows))
+            self.most_behind = max(self.most_behind, len(rows))
+        for failure, cycle in failures:
+            self._failed(failure, cycle)
+
+    def _stream(self, qs: np.ndarray, first: int) -> list[tuple[Failure, int]]:
+        """Follow the cycles numbered from ``first``, each in the phase of the plan segment
+        it belongs to; judging goes on after a failure (the robot stops within its braking
+        distance, maybe still pushing): each cycle in contact is one more."""
+        failures, index = [], 0
+        while index < len(qs):
+            end = self._phase_until(first + index, min(len(qs) - index, CHUNK))
+            stopped = self.physics.stream(qs[index:index + end])
+            time.sleep(0)  # let the bridge's loop take the interpreter between chunks
+            if stopped is None:
+                index += end
+                continue
+            failures.append((self.physics.failure, first + index + stopped))
+            self.physics.failure = None
+            index += stopped + 1
+        return failures
+
+    def _phase_until(self, cycle: int, count: int) -> int:
+        """Set the physics' phase for controller cycle ``cycle``; how many of the next
+        ``count`` cycles share it. A motion running several segments says when each starts
+        (its label: ``pick_place.motion_pieces``), counted from the motion's first cycle."""
+        if not self._moving or len(self._pieces) < 2:
+            return count
+        elapsed = (cycle - self._motion_first) * CYCLE
+        starts = [start for _, start in self._pieces]
+        current = max(0, bisect_right(starts, elapsed) - 1)
+        self.physics.phase = self._pieces[current][0]
+        if current + 1 == len(starts):
+            return count
+        return max(1, min(count, math.ceil((starts[current + 1] - elapsed) / CYCLE)))
+
+    def _failed(self, failure: Failure, cycle: int) -> None:
+        self.failures.append(failure)
+        if not self._moving or self._motion_failure is not None:
+            return  # standing in contact after a stop, or the motion is already stopping
+        self._motion_failure, self._failure_cycle = failure, cycle
+        LOG.warning("physics: %s (%s, during %s): stopping the robot", failure.detail,
+                    failure.cause, failure.phase)
+        self.driver.abort(stop_reason(failure), failure.cause)
+
+    @contextlib.contextmanager
+    def acting(self) -> Iterator[PhysicsSite]:
+        """The physics, caught up with the controller and the hand settled where the robot
+        stands, for a gripper action or a person's hand; a failure in it ends the next
+        motion."""
+        with self._lock:
+            self.catch_up()
+            self.physics.arrive()
+            try:
+                yield self.physics
+            finally:
+                failure = self.physics.failure
+                if failure is not None:
+                    self.failures.append(failure)
+                    self._pending = self._pending or failure
+                    self.physics.failure = None
+                    LOG.warning("physics: %s (%s, during %s)", failure.detail, failure.cause,
+                                failure.phase)
+
+    # -- the driver the workflow gets: the robot's own, with the physics' collision stops ----
+
+    @property
+    def fault(self) -> str | None:
+        return self.driver.fault
+
+    def current_q(self) -> np.ndarray:
+        return self.driver.current_q()
+
+    def safety_stop(self, reason: str = "safety stop") -> None:
+        self.driver.safety_stop(reason)
+
+    def resume(self, approval: str) -> None:
+        self.driver.resume(approval)
+
+    def execute(self, joint_trajectory_msg: dict[str, Any], approval: str) -> ExecutionResult:
+        with self._lock:
+            self.catch_up()
+            self._pieces = motion_pieces(approval.rsplit(":", 1)[-1])  # the motion's label
+            self.physics.phase = phase_of(approval)
+            self._motion_first = self._seen  # the stream's cycles from here are the motion's
+            self.drawn.new_motion()
+            pending, self._pending, self._motion_failure = self._pending, None, None
+            self._moving = pending is None
+        if pending is not None:
+            return stopped_by(pending)  # nothing moved: the robot is stopped by it
+        try:
+            result = self.driver.execute(joint_trajectory_msg, approval)
+        finally:
+            with self._lock:
+                self.catch_up()  # the motion's last cycles: a failure there is the motion's
+                self._moving = False
+                failure = self._motion_failure
+                if failure is not None:
+                    cycles = self._seen - self._failure_cycle
+                    LOG.warning("physics: the execution ended (%s) within %d cycles (%d ms) of "
+                                "the contact", result.status, cycles, cycles * CYCLE * 1000)
+        if failure is not None and result.status == COMPLETED:  # it ended before the stop
+            return replace(result, status=ABORTED, reason=stop_reason(failure),
+                           kind=failure.cause)
+        return result
+
+    # -- what the site shows -----------------------------------------------------------------
+
+    def state(self) -> dict[str, Any]:
+        """The site as ``SimulatedSite.state`` gives it, the blocks where the physics has
+        them. A block in the jaws counts as on its stack: after a restart it is back there,
+        as if a person had put it back (the workflow asks about the cut-short execution)."""
+        with self._lock:
+            placed = {k: v.tolist() for k, v in self.physics.placed_poses().items()}
+            on_stack = len(self.physics.stack) - len(placed)
+        (item_type,) = self.site.stacks
+        return {"placed": placed, "quantities": {item_type: on_stack}, "held": None}
+
+    def settled_to_site(self) -> None:
+        """The kinematic site's record of where things are, from the physics."""
+        with self._lock:
+            self.site.placed = self.physics.placed_poses()
+            (stack,) = self.site.stacks.values()
+            stack.quantity = len(self.physics.stack) - len(self.physics.placed) - \
+                (self.physics.held is not None)
+
+    def figures(self) -> dict[str, float]:
+        """Cost per 4 ms controller cycle (ms): CPU, and wall time per take (p50/p99/max)."""
+        costs = np.array(self.costs) * 1000 if self.costs else np.zeros(1)
+        cycles = max(1, self.cycles)
+        return {"cpu_ms_per_cycle": round(self.cpu_seconds / cycles * 1000, 4),
+                "ms_per_cycle": round(self.seconds / cycles * 1000, 4),
+                "ms_per_cycle_p50": round(float(np.percentile(costs, 50)), 4),
+                "ms_per_cycle_p99": round(float(np.percentile(costs, 99)), 4),
+                "ms_per_cycle_max": round(float(costs.max()), 4)}
+
+    def summary(self) -> str:
+        f = self.figures()
+        last = self.failures[-1] if self.failures else None
+        return (f"{self.cycles} controller cycles stepped, {f['cpu_ms_per_cycle']:.3f} ms of "
+                f"CPU per 4 ms cycle (wall per take: p50 {f['ms_per_cycle_p50']:.3f}, p99 "
+                f"{f['ms_per_cycle_p99']:.3f}, max {f['ms_per_cycle_max']:.3f} ms per cycle), "
+                f"at most {self.most_behind} cycles behind, {self.missed} missed; "
+                f"{len(self.failures)} contact failures" +
+                (f", the last: {last.cause} ({last.detail})" if last else ""))
+
+    def health(self) -> dict[str, Any]:
+        """The ``physics`` part of ``/hrcc/health``."""
+        alive = self._thread is not None and self._thread.is_alive()
+        return {"alive": alive, "detail": ("MuJoCo follows the controller: " if alive else
+                                           "the physics feed stopped: ") + self.summary(),
+                "cycles": self.cycles, **self.figures(),
+                "most_behind_cycles": self.most_behind, "missed_cycles": self.missed,
+                "failures": [{"cause": f.cause, "detail": f.detail, "phase": f.phase}
+                             for f in self.failures]}
+
+
+class ServedGripper(PhysicsGripper):
+    """The jaws in the physics, in step with the controller's stream; the site's record of
+    the stack and the placed blocks follows what the physics did."""
+
+    def __init__(self, world: ServedPhysics) -> None:
+        super().__init__(world.physics)
+        self.world = world
+
+    def close(self, target: Component, world_T_tcp: np.ndarray) -> None:
+        with self.world.acting():
+            super().close(target, world_T_tcp)
+        self.world.settled_to_site()
+
+    def open(self, world_T_tcp: np.ndarray) -> None:
+        with self.world.acting():
+            super().open(world_T_tcp)
+        self.world.settled_to_site()
+
+    def put_back(self, target: Component) -> None:
+        with self.world.acting() as physics:
+            physics.put_back()
+        self.world.settled_to_site()
+
+    def placed_by_hand(self, target: Component, frame: np.ndarray) -> None:
+        with self.world.acting() as physics:
+            if physics.install_by_hand(target.id, frame):
+                physics.settle()
+        self.world.settled_to_site()
