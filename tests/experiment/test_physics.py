@@ -90,3 +90,33 @@ def test_a_block_carried_into_the_stud_or_the_floor_is_a_named_failure():
         is not None
     assert into_floor.failure.cause == HIT_GROUND
     assert into_floor.failure.phase == "place"
+
+
+def test_a_block_put_back_by_hand_lies_where_it_was_picked_and_the_jaws_hold_nothing():
+    site = _site()
+    top = np.array([1.0, -1.0, 0.15])
+    lay = site.block_pose(1)
+    _pick_and_carry(site, top, [1.6, 1.2, 0.3])  # held high in the air
+    assert site.held == 1 and not np.allclose(site.block_pose(1)[:3, 3], lay[:3, 3], atol=0.1)
+    site.put_back()
+    assert site.held is None
+    assert site.settle() and np.allclose(site.block_pose(1)[:3, 3], lay[:3, 3], atol=0.002)
+
+
+def test_a_restarted_served_site_has_its_placed_blocks_where_its_snapshot_says():
+    """``hrcc serve --physics --journal``: the site restored from its snapshot, the physics
+    rebuilt from it (the placed block where it settled, three left on the stack)."""
+    from hrcc_server.planning.robot import RobotModel
+    from hrcc_server.sim.errors import ErrorModel
+    from hrcc_server.sim.physics_cell import physics_site
+    from hrcc_server.sim.site import make_site
+
+    settled = translation_matrix([1.651, 1.2, 0.05]) @ rotation_matrix([0, 0, 1], 0.01)
+    site = make_site("blocks", 1)  # the stud 102 mm toward the blocks: block-1 beside it
+    site.restore({"placed": {"block-1": settled.tolist()}, "quantities": {"block": 3}})
+    physics = physics_site(site, RobotModel.load(), ErrorModel.none().draw(0))
+    assert len(physics.stack) == 4 and physics.placed == {3: "block-1"}
+    assert physics.settle()  # it rests where it was: nothing overlaps, nothing falls
+    np.testing.assert_allclose(physics.placed_poses()["block-1"], settled, atol=1e-4)
+    stack = site.stacks["block"]
+    np.testing.assert_allclose(physics.block_pose(2), stack.item_frame(2), atol=1e-4)

@@ -31,6 +31,7 @@ from dataclasses import replace
 from typing import Any
 
 import numpy as np
+from hrcc.errors import HrccError
 from hrcc.model import Component
 
 from ..bridge import Bus
@@ -86,7 +87,8 @@ class ServedPhysics:
             raise RuntimeError("the physics follows the simulated controller: none runs")
         first, rows = await asyncio.to_thread(self.driver.sim.positions_since, 0)
         self._seen = first + len(rows)
-        self.physics.place_hand(self.physics.tcp(self.driver.current_q()))
+        q = await asyncio.to_thread(self.driver.current_q)
+        self.physics.place_hand(self.physics.tcp(q))
         self._thread = threading.Thread(target=self._run, name="hrcc-physics", daemon=True)
         self._thread.start()
 
@@ -174,7 +176,10 @@ class ServedPhysics:
         stands, for a gripper action or a person's hand; a failure in it ends the next
         motion."""
         with self._lock:
-            self.catch_up()
+            try:
+                self.catch_up()
+            except HrccError as exc:  # the controller is gone: act where the hand stands
+                LOG.warning("physics: cannot take the controller's cycles: %s", exc.message)
             self.physics.arrive()
             try:
                 yield self.physics
