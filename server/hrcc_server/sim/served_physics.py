@@ -77,7 +77,6 @@ class ServedPhysics:
         self.cpu_seconds = 0.0  # this thread's CPU time for them
         self.costs: deque[float] = deque(maxlen=COSTS_KEPT)  # wall s per cycle, per take
         self.most_behind = 0  # cycles in the largest batch (how far the world lagged)
-        self.last_take = 0.0
 
     # -- the node's life ---------------------------------------------------------------------
 
@@ -113,7 +112,6 @@ class ServedPhysics:
         """Step every cycle the controller applied since the last take."""
         with self._lock:
             first, rows = self.driver.sim.positions_since(self._seen)
-            self.last_take = time.monotonic()
             self.missed += max(0, first - self._seen)
             self._seen = first + len(rows)
             if not rows:
