@@ -199,3 +199,33 @@ def test_attach_moves_the_object_with_the_tool_and_detach_leaves_it(robot, scene
     assert scene.attached is None and "crate" in scene.objects
     with pytest.raises(SceneError, match="nothing is attached"):
         scene.detach(moved)
+
+
+def test_a_state_entered_again_is_found_compiled_and_answers_as_a_fresh_scene(robot, scene):
+    q = robot.home(1.0)
+    tcp = robot.fk(q)[:3, 3]
+    scene.add_object("crate", *_box(tcp - (0.02, 1, 1), tcp + (0.02, 1, 1)))  # through the tool
+    plain = scene.snapshot()
+    for link in robot.link_of_geometry:
+        scene.allow_collision("crate", link)
+    allowed = scene.snapshot()
+    # (move_object would move the crate of the snapshots too: they share their objects)
+    scene.add_object("crate", *_box(tcp - (0.02, 1, 1), tcp + (0.02, 1, 1)), _shift(0, 0, 5))
+    moved = scene.snapshot()
+    rng = np.random.default_rng(4)
+    qs = np.vstack([q, rng.uniform(robot.limits.lower, robot.limits.upper, (63, robot.nq))])
+    expected = {"plain": True, "allowed": False, "moved": False}
+    for name, state in [("plain", plain), ("allowed", allowed), ("moved", moved)] * 2:
+        scene.restore(state)
+        assert scene.in_collision(q) is expected[name], name
+        fresh = PlanningScene(robot)
+        fresh.restore(state)
+        np.testing.assert_array_equal(scene.batch_in_collision(qs), fresh.batch_in_collision(qs))
+        assert scene.colliding_pairs(qs[0]) == fresh.colliding_pairs(qs[0])
+    assert scene.compiles == 3  # each state once: entered again, it was found compiled
+
+
+def _shift(x, y, z):
+    pose = np.eye(4)
+    pose[:3, 3] = (x, y, z)
+    return pose

@@ -423,7 +423,9 @@ GRIPPER_AT_END = {"approach_pick": "open", "grasp": "close", "release": "open"}
 
 class _TaskScene:
     """The caller's scene as it is in each phase of one task (module docstring: collision
-    rules per segment), rebuilt from the caller's snapshot on every ``enter``."""
+    rules per segment), rebuilt from the caller's snapshot on every ``enter``: with the same
+    item and stack objects each time (built once), so that the scene finds the phase compiled
+    before instead of compiling it again."""
 
     def __init__(self, scene: PlanningScene, request: PickPlaceRequest,
                  contact_tolerance: float) -> None:
@@ -433,6 +435,8 @@ class _TaskScene:
         self.released_grip: Optional[np.ndarray] = None  # where the item lies once released
         self.pick_contacts: Tuple[str, ...] = ()
         self.place_contacts: Tuple[str, ...] = ()
+        self._items: Dict[bytes, SceneObject] = {}  # the item at a pose, by the pose
+        self._stack_after: Optional[SceneObject] = None
 
     def enter(self, phase: str) -> None:
         """Put the scene into the state of ``phase``, from the caller's scene."""
@@ -460,9 +464,12 @@ class _TaskScene:
             scene.allow_contact(req.item_name, name, self.contact_tolerance)
 
     def _item(self, pose: np.ndarray) -> SceneObject:
-        vertices, faces = self.request.item_mesh
-        return SceneObject(self.request.item_name, "As-Built", vertices, faces, pose.copy(),
-                           mesh_shape(vertices, faces))
+        key = pose.tobytes()
+        if key not in self._items:
+            vertices, faces = self.request.item_mesh
+            self._items[key] = SceneObject(self.request.item_name, "As-Built", vertices, faces,
+                                           pose.copy(), mesh_shape(vertices, faces))
+        return self._items[key]
 
     def _apply_stack(self) -> bool:
         """Swap the stack for what remains of it; True when the whole stack stays."""
@@ -471,12 +478,14 @@ class _TaskScene:
             return False
         if req.stack_after is None:
             return True
-        old = scene.objects[req.stack]
         vertices, faces = req.stack_after
-        if len(faces):
-            scene.add_object(req.stack, vertices, faces, role=old.role)
-        else:
+        if not len(faces):
             scene.remove_object(req.stack)
+        elif self._stack_after is None:
+            self._stack_after = scene.add_object(req.stack, vertices, faces,
+                                                 role=scene.objects[req.stack].role)
+        else:  # in the caller's stack's place, as add_object put it
+            scene.objects[req.stack] = self._stack_after
         return False
 
 

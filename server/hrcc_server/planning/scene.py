@@ -24,6 +24,7 @@ described above. Meshes, placements and shrinking come from the server's collisi
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Dict, FrozenSet, Iterable, List, Optional, Sequence, Tuple
 
@@ -37,6 +38,9 @@ from ..collision import mesh_shape, se3, shapes_collide, shrunk
 from .robot import RobotModel
 
 DEFAULT_CONTACT_TOLERANCE = 0.002  # m of penetration accepted between touching objects
+# Compiled scene states kept for reuse: a task planner enters its six phases again and again
+# (``pick_place._TaskScene``); each compile copies the robot's geometry and builds a broadphase.
+COMPILED_KEPT = 8
 
 
 class SceneError(HrccError):
@@ -63,6 +67,21 @@ class SceneState:
     allowed: set
     contacts: Dict[FrozenSet[str], float]
     handled: Tuple[str, ...]
+
+
+@dataclass
+class _Compiled:
+    """One scene state compiled into pinocchio: the geometry model with its active pairs, the
+    broadphase over them, the batch pool (made when first needed), and the objects the state
+    was made of (kept alive, so that the ``id``s in its key stay theirs)."""
+
+    geom: object
+    data: object
+    margins: List[float]
+    broadphase: object
+    names: List[str]
+    kept: tuple
+    pool: object = None
 
 
 @dataclass
@@ -113,8 +132,11 @@ class PlanningScene:
         self.contacts: Dict[FrozenSet[str], float] = {}
         self.handled: Tuple[str, ...] = ()  # objects the grasp links may touch
         self.checks = 0  # configurations checked (for benchmarks)
+        self.compiles = 0  # scene states compiled (the others were found compiled before)
         self._dirty = True
         self._data = robot.model.createData()
+        self._compiled: "OrderedDict[tuple, _Compiled]" = OrderedDict()
+        self._active: Optional[_Compiled] = None
 
     # -- editing -----------------------------------------------------------------------------
 
@@ -267,7 +289,8 @@ class PlanningScene:
 
     # -- compiling into pinocchio ------------------------------------------------------------
 
-    def _compile(self) -> None:
+    def _compile(self, kept: tuple) -> _Compiled:
+        self.compiles += 1
         robot = self.robot
         geom = robot.collision_model.copy()
         n_robot = geom.ngeoms
@@ -287,7 +310,6 @@ class PlanningScene:
                                    placement, obj.shape)
             )
             names.append(obj.name)
-        self._names = names
         world = range(n_robot, n_robot + len(self.objects))
 
         def allowed(a: str, b: str) -> bool:
@@ -341,37 +363,55 @@ class PlanningScene:
         for k, margin in enumerate(margins):
             data.collisionRequests[k].security_margin = margin
             data.collisionRequests[k].enable_contact = False
-        self.geom_model = geom
-        self.geom_data = data
-        self._margins = margins
-        self._broadphase = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(
-            robot.model, geom, data
+        broadphase = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(robot.model, geom,
+                                                                            data)
+        return _Compiled(geom, data, margins, broadphase, names, kept)
+
+    def _state_key(self) -> Tuple[tuple, tuple]:
+        """(key, objects): what ``_compile`` reads of the current state, objects by identity
+        (a rebuilt object is another key) and poses by value; the objects themselves."""
+        objects = tuple(self.objects.values())
+        held = self.attached
+        key = (
+            tuple((o.name, id(o), id(o.shape), o.pose.tobytes()) for o in objects),
+            None if held is None else (id(held.obj), id(held.obj.shape), held.obj.name,
+                                       held.tcp_T_object.tobytes()),
+            frozenset(self.allowed), frozenset(self.contacts.items()), self.handled,
         )
-        self._pool = None
-        self._dirty = False
+        return key, objects + ((held.obj,) if held else ())
 
     def _ensure(self) -> None:
-        if self._dirty:
-            self._compile()
+        """Compile the current state, or take it from the states compiled before."""
+        if not self._dirty:
+            return
+        key, kept = self._state_key()
+        compiled = self._compiled.pop(key, None) or self._compile(kept)
+        self._compiled[key] = compiled  # the most recent last
+        while len(self._compiled) > COMPILED_KEPT:
+            self._compiled.popitem(last=False)
+        self._active = compiled
+        self._dirty = False
 
     def _pool_for_batches(self):
-        if self._pool is None:
+        compiled = self._active
+        if compiled.pool is None:
             pool = pin.BroadPhaseManagerPool_DynamicAABBTreeCollisionManager(
-                self.robot.model, self.geom_model, self.threads
+                self.robot.model, compiled.geom, self.threads
             )
             for data in pool.getGeometryDatas():
-                for k, margin in enumerate(self._margins):
+                for k, margin in enumerate(compiled.margins):
                     data.collisionRequests[k].security_margin = margin
                     data.collisionRequests[k].enable_contact = False
-            self._pool = pool
-        return self._pool
+            compiled.pool = pool
+        return compiled.pool
 
     # -- queries -----------------------------------------------------------------------------
 
     def in_collision(self, q: np.ndarray) -> bool:
         self._ensure()
         self.checks += 1
-        return bool(pin.computeCollisions(self.robot.model, self._data, self._broadphase, q, True))
+        return bool(pin.computeCollisions(self.robot.model, self._data, self._active.broadphase,
+                                          q, True))
 
     def batch_in_collision(self, qs: np.ndarray) -> np.ndarray:
         """Collision flags for configurations as rows of ``qs`` (N, nq), checked in parallel."""
@@ -387,17 +427,19 @@ class PlanningScene:
         return np.asarray(flags, dtype=bool)
 
     def in_collision_uncounted(self, q: np.ndarray) -> bool:
-        return bool(pin.computeCollisions(self.robot.model, self._data, self._broadphase, q, True))
+        return bool(pin.computeCollisions(self.robot.model, self._data, self._active.broadphase,
+                                          q, True))
 
     def colliding_pairs(self, q: np.ndarray) -> List[Tuple[str, str]]:
         """Every pair of names in collision at ``q`` (for diagnostics; not fast)."""
         self._ensure()
-        pin.computeCollisions(self.robot.model, self._data, self.geom_model, self.geom_data, q,
+        compiled = self._active
+        pin.computeCollisions(self.robot.model, self._data, compiled.geom, compiled.data, q,
                               False)
         found = []
-        for k, pair in enumerate(self.geom_model.collisionPairs):
-            if self.geom_data.collisionResults[k].isCollision():
-                a, b = self._names[pair.first], self._names[pair.second]
+        for k, pair in enumerate(compiled.geom.collisionPairs):
+            if compiled.data.collisionResults[k].isCollision():
+                a, b = compiled.names[pair.first], compiled.names[pair.second]
                 if (a, b) not in found:
                     found.append((a, b))
         return found
