@@ -318,3 +318,29 @@ def test_material_stack_arithmetic(robot):
     np.testing.assert_allclose(stack.take()[:3, 3], [1.0, -1.0, 0.25])
     stack.take(), stack.take()
     assert stack.quantity == 0 and stack.mesh().vertices.shape == (0, 3)
+
+
+class _Forgetful(dict):
+    """A cache that keeps nothing."""
+
+    def setdefault(self, key, default=None):
+        return {}
+
+
+@pytest.mark.parametrize("which", ["drywall", "blocks"])
+def test_the_scene_and_timing_caches_change_no_plan(robot, which, request, monkeypatch):
+    """Phases found compiled and toppra's grid kept per curve: the same paths, the same 4 ms
+    streams, bit for bit, as compiling every phase and computing every grid anew."""
+    from hrcc_server.planning import scene as scene_module
+    from hrcc_server.planning import timing
+
+    case, req, plan = request.getfixturevalue(which)
+    monkeypatch.setattr(scene_module, "COMPILED_KEPT", 0)
+    monkeypatch.setattr(timing, "_GRID_RATES", _Forgetful())
+    uncached = plan_pick_and_place(robot, case.scene, req)
+    assert plan.ok and uncached.ok
+    for ours, theirs in zip(plan.segments, uncached.segments, strict=True):
+        np.testing.assert_array_equal(ours.path, theirs.path)
+        np.testing.assert_array_equal(ours.trajectory.positions, theirs.trajectory.positions)
+    assert [m.label for m in plan.motions] == [m.label for m in uncached.motions]
+    assert plan.checks == uncached.checks

@@ -178,8 +178,7 @@ class InverseKinematics:
             yield q
 
     def _error(self, goal: pin.SE3, q: np.ndarray):
-        pin.framesForwardKinematics(self.model, self.data, q)
-        current = self.data.oMf[self.fid]
+        current = self._tcp(q)
         position = float(np.linalg.norm(current.translation - goal.translation))
         return position, rotation_angle(current.rotation, goal.rotation)
 
@@ -190,24 +189,30 @@ class InverseKinematics:
         if rail is not None and self.robot.rail_index is not None:
             weights[self.robot.rail_index] = 0.0  # held exactly where asked
         opts = self.options
+        damping = opts.damping * np.eye(6)
         q = q.copy()
         for _ in range(opts.max_iterations):
-            pin.framesForwardKinematics(model, data, q)
-            current_T_goal = data.oMf[fid].actInv(goal)
+            current_T_goal = self._tcp(q).actInv(goal)
             error = pin.log6(current_T_goal).vector
-            if (np.linalg.norm(error[:3]) < POSITION_TOLERANCE * 0.1
-                    and np.linalg.norm(error[3:]) < ROTATION_TOLERANCE * 0.1):
+            linear, angular = error[:3], error[3:]  # (what np.linalg.norm computes, cheaper)
+            if (math.sqrt(linear @ linear) < POSITION_TOLERANCE * 0.1
+                    and math.sqrt(angular @ angular) < ROTATION_TOLERANCE * 0.1):
                 break
             jac = pin.computeFrameJacobian(model, data, q, fid, pin.ReferenceFrame.LOCAL)
             jac = pin.Jlog6(current_T_goal.inverse()) @ jac
             jw = jac * weights
-            step = weights * (jac.T @ np.linalg.solve(jw @ jac.T + opts.damping * np.eye(6), error))
+            step = weights * (jac.T @ np.linalg.solve(jw @ jac.T + damping, error))
             largest = float(np.max(np.abs(step)))
             if largest > opts.max_step:
                 step *= opts.max_step / largest
-            q = np.clip(q + step, lower, upper)
+            q = np.minimum(np.maximum(q + step, lower), upper)  # np.clip, without its overhead
         position, rotation = self._error(goal, q)
         return q, position, rotation
+
+    def _tcp(self, q: np.ndarray) -> pin.SE3:
+        """The TCP's world pose at ``q``: the joints' placements, then that one frame's."""
+        pin.forwardKinematics(self.model, self.data, q)
+        return pin.updateFramePlacement(self.model, self.data, self.fid)
 
     def _unwrap_toward(self, q: np.ndarray, reference: np.ndarray) -> np.ndarray:
         """Shift joints with more than a full turn of range by 2 pi toward ``reference``."""

@@ -273,9 +273,9 @@ class RobotModel:
         """TCP positions (N, 3) of N configurations."""
         fid = self.frame_ids["tcp"]
         out = np.empty((len(qs), 3))
-        for k, q in enumerate(qs):
-            pin.framesForwardKinematics(self.model, self.data, q)
-            out[k] = self.data.oMf[fid].translation
+        for k, q in enumerate(qs):  # the joints' placements, then the one frame (not all)
+            pin.forwardKinematics(self.model, self.data, q)
+            out[k] = pin.updateFramePlacement(self.model, self.data, fid).translation
         return out
 
     def __repr__(self) -> str:

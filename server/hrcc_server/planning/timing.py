@@ -28,8 +28,10 @@ the benchmark's baseline.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
+import weakref
 from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
 
@@ -487,10 +489,7 @@ def toppra_profile(robot: RobotModel, curve: Curve, limits: StreamLimits,
     # Not toppra.setup_logging: it adds a handler per call (each message printed once per
     # call so far). A badly conditioned problem is handled below; no warning for it.
     logging.getLogger("toppra").setLevel(logging.ERROR)
-    grid = _toppra_grid(curve)
-    dq = curve(grid, 1)
-    world = _tracked_points(robot, curve(grid), tcp_points)
-    rate = np.linalg.norm(np.gradient(world, grid, axis=0), axis=2).max(axis=1)
+    grid, dq, rate = _grid_rates(robot, curve, tcp_points)
     cap = speed * limits.tcp_cap * TCP_CAP_MARGIN
     vmax = np.tile(speed * limits.velocity, (len(grid), 1))
     lead = np.argmax(np.abs(dq), axis=1)  # the TCP cap as a bound on the leading axis
@@ -502,12 +501,44 @@ def toppra_profile(robot: RobotModel, curve: Curve, limits: StreamLimits,
     table = {float(u): np.column_stack([-v, v]) for u, v in zip(grid, vmax)}
     instance = algorithm.TOPPRA(
         [constraint.JointVelocityConstraintVarying(lambda u: table.get(float(u), table[0.0])),
-         constraint.JointAccelerationConstraint(np.column_stack([-amax, amax]))],
+         _acceleration_constraint(tuple(amax))],
         _ToppraPath(curve), gridpoints=grid, parametrizer="ParametrizeConstAccel")
     _, sdot, _ = instance.compute_parameterization(0.0, 0.0)
     if sdot is None:  # badly conditioned (toppra logs a warning): a cautious profile instead
         return grid, _cautious_profile(grid, dq, vmax, amax)
     return grid, np.maximum(sdot, 0.0)
+
+
+# curve -> {(robot, tcp_points): (grid, q'(grid), TCP rate)}: a curve is timed again and again
+# (acceleration shares, repairs) on the same grid.
+_GRID_RATES: "weakref.WeakKeyDictionary[Curve, Dict[tuple, tuple]]" = \
+    weakref.WeakKeyDictionary()
+
+
+def _grid_rates(robot: RobotModel, curve: Curve, tcp_points: Optional[np.ndarray]
+                ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(toppra's grid, q' there, the fastest tracked point's speed per unit of s there) of
+    ``curve``, computed once per curve, robot and tracked points."""
+    key = (id(robot), None if tcp_points is None else np.asarray(tcp_points).tobytes())
+    cached = _GRID_RATES.setdefault(curve, {})
+    if key not in cached:
+        grid = _toppra_grid(curve)
+        world = _tracked_points(robot, curve(grid), tcp_points)
+        rate = np.linalg.norm(np.gradient(world, grid, axis=0), axis=2).max(axis=1)
+        cached[key] = (grid, curve(grid, 1), rate)
+        for shared in cached[key]:  # shared by every caller: nobody may change it
+            shared.setflags(write=False)
+    return cached[key]
+
+
+@functools.lru_cache(maxsize=32)
+def _acceleration_constraint(amax: Tuple[float, ...]):
+    """toppra's joint acceleration constraint within +-``amax`` (stateless, so shared: its
+    constructor formats every limit into a string, a millisecond per call)."""
+    import toppra.constraint as constraint
+
+    amax_array = np.asarray(amax)
+    return constraint.JointAccelerationConstraint(np.column_stack([-amax_array, amax_array]))
 
 
 def _toppra_grid(curve: Curve) -> np.ndarray:
