@@ -614,7 +614,9 @@ class _TaskPlanner:
         scene = self.scene
 
         def collision(q: np.ndarray) -> Optional[str]:
-            return scene.describe_collision(q) if scene.in_collision(q) else None
+            # (no describe_collision: the rail solver's reason is never shown, and naming
+            # the pairs checks them all again)
+            return "in collision" if scene.in_collision(q) else None
 
         result = self.ik.solve(target, seed_q, rng=self.rng)
         if not result.ok:
