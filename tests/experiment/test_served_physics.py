@@ -30,7 +30,7 @@ from hrcc_rhino.client import HrccClient
 from hrcc_server.journal import Journal
 from hrcc_server.workflow.engine import SITE_SNAPSHOT
 
-from ..conftest import ROOT
+from ..conftest import ROOT, run_hrcc
 from ..processes import stop_process
 
 RELEASE_HEIGHT = 0.002  # m: the Targets are drawn above the floor (section 5.1)
@@ -150,3 +150,17 @@ def test_a_block_pushed_into_the_stud_stops_the_robot_with_a_collision_fault(tmp
     assert status["state"] == "stopped"
     first = physics["failures"][0]
     assert (first["cause"], first["phase"]) == ("collide_stud", "place"), physics
+
+
+@pytest.mark.parametrize("args, culprit", [
+    (["--physics"], "--physics needs --sim blocks, not --sim drywall"),
+    (["--sim", "none", "--physics"], "--physics needs --sim blocks, not --sim none"),
+    (["--sim", "blocks", "--errors", "default"], "--errors default draws the physics site's "
+     "errors: it needs --physics"),
+    (["--sim", "blocks", "--physics", "--errors", "nowhere.toml"], "nowhere.toml: no such"),
+])
+def test_physics_options_that_cannot_serve_are_named_with_exit_2(args, culprit):
+    result = run_hrcc("serve", "--port", "0", "--no-mesh-server", *args, timeout=60)
+    assert result.returncode == 2, result.stderr
+    assert culprit in result.stderr and "Traceback" not in result.stderr
+    assert "listening" not in result.stdout
