@@ -22,7 +22,13 @@ validation; the table counts it). Per task, at the same caps:
   robot stops);
 * junctions of that motion blended and those where the robot stops;
 * peak jerk per axis, finite differences of the 4 ms stream, against the configured limit;
-* planning + timing time per task (``TaskPlan.planning_time_s``), both ways.
+* planning + timing time per task (``TaskPlan.planning_time_s``), both ways;
+* a lower bound no timing of these paths can beat: each executed motion's path run at the
+  axes' velocity limits and the TCP cap alone (times the override; no acceleration or jerk
+  limit, so at full speed from the first cycle), the shorter of the path ours follows and the
+  validated waypoints today's follows; beside ours and today's, with the share of it each
+  limit binds (the rail E1 at its 0.5 m/s, the arm's axes, the TCP cap) and the time the rail
+  alone needs at its limit.
 
 Aims (issue 16): motion time <= 0.7x today's, <= 1.05x toppra's, jerk within the limit,
 planning + timing <= 0.3 s per task.
@@ -35,7 +41,7 @@ import math
 import statistics
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Dict, List
+from typing import Dict, List, Tuple
 
 import numpy as np
 from hrcc_server.planning import cases
@@ -69,6 +75,9 @@ class Tally:
     segments: Dict[str, List[float]] = field(default_factory=dict)  # motion -> ours / today
     blended: int = 0  # junctions of non-stop motions the robot passes without stopping
     stopped: int = 0  # ... and those it stops at (a blend would collide or break a limit)
+    bound: List[float] = field(default_factory=list)  # s per task: velocity limits alone
+    bound_by: List[np.ndarray] = field(default_factory=list)  # ... s per binding limit
+    rail_alone: List[float] = field(default_factory=list)  # s: the rail's travel at its limit
 
 
 def jerk_peaks(positions: np.ndarray, dt: float = STREAM_PERIOD) -> np.ndarray:
@@ -100,6 +109,55 @@ def measure(robot: RobotModel, plan: TaskPlan, today: TaskPlan, timing: TimingOp
                 motion.trajectory.duration / before)
         tally.blended += sum(1 for overlap in motion.overlaps if overlap > 0)
         tally.stopped += sum(1 for overlap in motion.overlaps if overlap == 0)
+    bounds = [motion_bound(robot, plan, motion, limits) for motion in plan.motions]
+    tally.bound_by.append(np.sum([b for b, _ in bounds], axis=0))
+    tally.bound.append(float(np.sum(tally.bound_by[-1])))
+    tally.rail_alone.append(sum(rail for _, rail in bounds))
+
+
+# rad (m for the rail) of joint-space arc between the samples a bound is summed over: chords
+# are never longer than the arc, so any spacing gives a bound; this one is within 0.1 %.
+BOUND_STEP = 0.002
+
+
+def velocity_bound(robot: RobotModel, samples: np.ndarray, limits: StreamLimits
+                   ) -> np.ndarray:
+    """Seconds to run a path through ``samples`` at the velocity limits and the TCP cap alone
+    (each step takes as long as its slowest axis, or the TCP, needs at full speed), split by
+    which limit binds each step: one entry per axis, then the TCP cap."""
+    steps = np.abs(np.diff(samples, axis=0)) / limits.velocity
+    tcp = np.linalg.norm(np.diff(robot.tcp_positions(samples), axis=0), axis=1) / limits.tcp_cap
+    needed = np.column_stack([steps, tcp])
+    binding = np.argmax(needed, axis=1)
+    return np.bincount(binding, weights=needed.max(axis=1), minlength=needed.shape[1])
+
+
+def dense(waypoints: np.ndarray, step: float = BOUND_STEP) -> np.ndarray:
+    """The straight pieces between ``waypoints`` sampled every ``step`` or less."""
+    pieces = [waypoints[:1]]
+    for a, b in zip(waypoints[:-1], waypoints[1:]):
+        count = max(1, int(math.ceil(np.linalg.norm(b - a) / step)))
+        pieces.append(a + (b - a) * (np.arange(1, count + 1) / count)[:, None])
+    return np.vstack(pieces)
+
+
+def motion_bound(robot: RobotModel, plan: TaskPlan, motion: Motion, limits: StreamLimits
+                 ) -> Tuple[np.ndarray, float]:
+    """(s per binding limit, s the rail's travel alone takes at its limit) of one executed
+    motion: the smaller bound of the curves ours follows and of the validated waypoints."""
+    waypoints = distinct(np.vstack([plan.segment(name).path for name in motion.segments]))
+    if len(waypoints) < 2:
+        return np.zeros(robot.nq + 1), 0.0
+    curves = motion_path(motion)
+    along_curves = sum((velocity_bound(robot, curve(np.linspace(0.0, 1.0, int(
+        math.ceil(curve.length() / BOUND_STEP)) + 1)), limits) for curve in curves),
+        np.zeros(robot.nq + 1))
+    along_waypoints = velocity_bound(robot, dense(waypoints), limits)
+    bound = min(along_curves, along_waypoints, key=np.sum) if curves else along_waypoints
+    rail = robot.rail_index
+    travel = 0.0 if rail is None else float(np.abs(np.diff(waypoints[:, rail])).sum()
+                                            / limits.velocity[rail])
+    return bound, travel
 
 
 def motion_path(motion: Motion) -> List[Curve]:
@@ -248,6 +306,19 @@ def report(console: Console, tallies: Dict[str, Tally], robot: RobotModel, args)
                       f"{ours:.1f} s", f"{today:.1f} s", f"{ours / today:.3f}x")
         table.add_row(study, "motion time (vs toppra, same smoothed path, no jerk limit)",
                       f"{ours:.1f} s", f"{optimal:.1f} s", f"{ours / optimal:.3f}x")
+        bound = sum(t.bound)
+        table.add_row(study, "lower bound: velocity limits and TCP cap alone (vs today's)",
+                      f"{bound:.1f} s", f"{today:.1f} s", f"{bound / today:.3f}x")
+        table.add_row(study, "  ours vs that bound", f"{ours:.1f} s", f"{bound:.1f} s",
+                      f"{ours / bound:.3f}x")
+        by = np.sum(t.bound_by, axis=0)
+        names = [n.replace("joint_", "").upper() for n in robot.joint_names] + ["TCP cap"]
+        table.add_row(study, "  share of the bound each limit binds",
+                      ", ".join(f"{n} {100 * b / bound:.0f}%" for n, b in zip(names, by)
+                                if b / bound >= 0.005), "", "")
+        rail = sum(t.rail_alone)
+        table.add_row(study, "  the rail's travel alone at its limit (vs ours)",
+                      f"{rail:.1f} s", f"{ours:.1f} s", f"{rail / ours:.3f}x")
         table.add_row(study, "junctions passed without stopping / stopped at",
                       f"{t.blended} / {t.stopped}", "", "")
         for name, ratios in t.segments.items():
