@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import mujoco
 import numpy as np
@@ -72,9 +73,16 @@ class Failure:
 
 @dataclass
 class PhysicsSite:
-    """A MuJoCo world of the block case; ``tcp(q)`` is where the TCP truly is at joints ``q``."""
+    """A MuJoCo world of the block case; ``tcp(q)`` is where the TCP truly is at joints ``q``.
 
-    stud: Box
+    A subclass gives another case's world (``physics_drywall``): its fixed things
+    (:meth:`_fixed_xml`, :meth:`_fixed_geoms`), its items' bodies (:meth:`_items_xml`, named
+    :attr:`ITEM` and their index) and extra MJCF (:meth:`_extra_xml`)."""
+
+    ITEM: ClassVar[str] = "block"  # the items' MuJoCo body and geom names: ITEM + index
+    NOUN: ClassVar[str] = "block"  # what an item is called in a failure's detail
+
+    stud: Box | None  # None: no stud (a subclass's world)
     stack: Sequence[Box]  # bottom first
     tcp: Callable[[np.ndarray], np.ndarray]
     # The robot model's gripper (planning/robots/kr120_r2700_2_kl4000.urdf, TCP frame): jaws
@@ -105,19 +113,37 @@ class PhysicsSite:
         self._geom_names = [self.model.geom(i).name for i in range(self.model.ngeom)]
         ids = {name: i for i, name in enumerate(self._geom_names)}
         self._gripper_geoms = [ids[name] for name in _GRIPPER]
-        self._block_geoms = [ids[f"block{k}"] for k in range(len(self.stack))]
-        self._world_geoms = [ids["stud"], ids["ground"]]
+        self._block_geoms = [ids[f"{self.ITEM}{k}"] for k in range(len(self.stack))]
+        self._world_geoms = [ids[name] for name in self._fixed_geoms()]
+        self._jaw_actuators = [self.model.actuator(f"jaw{side}").id for side in "LR"]
 
     # -- the model ---------------------------------------------------------------------------
 
-    def _xml(self) -> str:
-        jx, jy, jz = self.jaw_half
-        opened = self.block_width / 2 + JAW_OPEN + jy
-        blocks = "".join(
+    def _fixed_xml(self) -> str:
+        """The world's fixed things beside the ground."""
+        assert self.stud is not None
+        return (f'<body name="stud" pos="{_vec(self.stud.pose[:3, 3])}" '
+                f'quat="{_quat(self.stud.pose)}"><geom name="stud" type="box" '
+                f'size="{_vec(self.stud.half)}"/></body>')
+
+    def _fixed_geoms(self) -> tuple[str, ...]:
+        """The fixed geoms the gripper and its item must keep :data:`FAR` from to leap."""
+        return ("stud", "ground")
+
+    def _items_xml(self) -> str:
+        return "".join(
             f'<body name="block{k}" pos="{_vec(b.pose[:3, 3])}" quat="{_quat(b.pose)}">'
             f'<freejoint/><geom name="block{k}" type="box" size="{_vec(b.half)}" '
             f'mass="{BLOCK_MASS}" friction="{WOOD_FRICTION} 0.005 0.0001"/></body>'
             for k, b in enumerate(self.stack))
+
+    def _extra_xml(self) -> str:
+        """MJCF elements after the actuators (a subclass's contact exclusions, magnets)."""
+        return ""
+
+    def _xml(self) -> str:
+        jx, jy, jz = self.jaw_half
+        opened = self.block_width / 2 + JAW_OPEN + jy
         jaws = "".join(
             f'<body name="jaw{side}" gravcomp="1" pos="0 {sign * opened:.6f} {-jz:.6f}">'
             f'<joint name="jaw{side}" type="slide" axis="0 {-sign} 0" range="-0.01 0.2" '
@@ -127,7 +153,7 @@ class PhysicsSite:
         actuators = "".join(
             f'<position name="jaw{side}" joint="jaw{side}" kp="{JAW_STIFFNESS}" '
             f'forcerange="-150 150" ctrlrange="-0.01 0.2"/>' for side in "LR")
-        holds = "".join(f'<weld name="hold{k}" body1="hand" body2="block{k}" active="false" '
+        holds = "".join(f'<weld name="hold{k}" body1="hand" body2="{self.ITEM}{k}" active="false" '
                         f'solref="{2 * TIMESTEP} 1" solimp="0.99 0.999 0.0005"/>'
                         for k in range(len(self.stack)))
         return f"""<mujoco model="hrcc block site">
@@ -135,10 +161,8 @@ class PhysicsSite:
   <default><geom solref="{2 * TIMESTEP} 1" solimp="0.99 0.999 0.0005"/></default>
   <worldbody>
     <geom name="ground" type="plane" size="10 10 0.1" friction="{WOOD_FRICTION} 0.005 0.0001"/>
-    <body name="stud" pos="{_vec(self.stud.pose[:3, 3])}" quat="{_quat(self.stud.pose)}">
-      <geom name="stud" type="box" size="{_vec(self.stud.half)}"/>
-    </body>
-    {blocks}
+    {self._fixed_xml()}
+    {self._items_xml()}
     <body name="target" mocap="true" pos="0 0 3"/>
     <body name="hand" pos="0 0 3" gravcomp="1">
       <inertial pos="0 0 -0.17" mass="{HAND_MASS}" diaginertia="0.1 0.1 0.1"/>
@@ -153,6 +177,7 @@ class PhysicsSite:
     {holds}
   </equality>
   <actuator>{actuators}</actuator>
+  {self._extra_xml()}
 </mujoco>"""
 
     # -- moving ------------------------------------------------------------------------------
@@ -233,7 +258,7 @@ class PhysicsSite:
         self.time_s += points * CYCLE
 
     def _put_block(self, index: int, pose: np.ndarray) -> None:
-        joint = self.model.body_jntadr[self._body[f"block{index}"]]
+        joint = self.model.body_jntadr[self._body[f"{self.ITEM}{index}"]]
         a, d = self.model.jnt_qposadr[joint], self.model.jnt_dofadr[joint]
         self.data.qpos[a:a + 3] = pose[:3, 3]
         self.data.qpos[a + 3:a + 7] = _quat_array(pose)
@@ -304,7 +329,7 @@ class PhysicsSite:
     # -- reading -----------------------------------------------------------------------------
 
     def block_pose(self, index: int) -> np.ndarray:
-        body = self._body[f"block{index}"]
+        body = self._body[f"{self.ITEM}{index}"]
         pose = np.eye(4)
         pose[:3, :3] = self.data.xmat[body].reshape(3, 3)
         pose[:3, 3] = self.data.xpos[body]
@@ -325,8 +350,8 @@ class PhysicsSite:
         touching: dict[int, set[str]] = {}
         for a, b in self._contact_bodies():
             for jaw, other in ((a, b), (b, a)):
-                if jaw in ("jawL", "jawR") and other.startswith("block"):
-                    touching.setdefault(int(other[5:]), set()).add(jaw)
+                if jaw in ("jawL", "jawR") and self._item_index(other) is not None:
+                    touching.setdefault(self._item_index(other), set()).add(jaw)
         both = [k for k, jaws in touching.items() if len(jaws) == 2]
         return both[0] if both else None
 
@@ -337,7 +362,7 @@ class PhysicsSite:
         self.data.mocap_quat[self._mocap] = _quat_array(world_T_tcp)
 
     def _step(self, seconds: float) -> bool:
-        self.data.ctrl[:] = self._jaw_target
+        self.data.ctrl[self._jaw_actuators] = self._jaw_target
         for _ in range(max(1, round(seconds / TIMESTEP))):
             mujoco.mj_step(self.model, self.data)
             self.time_s += TIMESTEP
@@ -356,7 +381,7 @@ class PhysicsSite:
         return [(self._geom_names[a], self._geom_names[b]) for a, b in pairs]
 
     def _judge(self) -> None:
-        held = f"block{self.held}" if self.held is not None else None
+        held = f"{self.ITEM}{self.held}" if self.held is not None else None
         for a, b in self._contact_bodies():
             for mine, other in ((a, b), (b, a)):
                 cause = self._cause(mine, other, held)
@@ -373,15 +398,21 @@ class PhysicsSite:
         """What a contact of the gripper or the held block (``mine``) with ``other`` means."""
         if mine != held and mine not in _GRIPPER:
             return None
-        what = "the held block" if mine == held else f"the gripper ({mine})"
+        what = f"the held {self.NOUN}" if mine == held else f"the gripper ({mine})"
         if other == "stud":
             return COLLIDE_STUD, f"{what} touched the stud"
         if other == "ground" and (mine != held or self.phase not in _LEAVING_THE_FLOOR):
             return HIT_GROUND, f"{what} touched the ground before the release"
-        if other.startswith("block") and other != held and int(other[5:]) in self.placed \
-                and not (mine in _GRIPPER and int(other[5:]) == self._released):
-            return COLLIDE_BLOCK, f"{what} touched the placed {self.placed[int(other[5:])]}"
+        index = self._item_index(other)
+        if index is not None and other != held and index in self.placed \
+                and not (mine in _GRIPPER and index == self._released):
+            return COLLIDE_BLOCK, f"{what} touched the placed {self.placed[index]}"
         return None
+
+    def _item_index(self, geom: str) -> int | None:
+        """The item a geom named ITEM + index is, or None."""
+        rest = geom[len(self.ITEM):]
+        return int(rest) if geom.startswith(self.ITEM) and rest.isdigit() else None
 
     def _fail(self, cause: str, detail: str) -> bool:
         if self.failure is None:
