@@ -202,7 +202,7 @@ class InverseKinematics:
             jac = pin.Jlog6(current_T_goal.inverse()) @ jac
             jw = jac * weights
             step = weights * (jac.T @ np.linalg.solve(jw @ jac.T + damping, error))
-            largest = float(np.max(np.abs(step)))
+            largest = float(np.abs(step).max())
             if largest > opts.max_step:
                 step *= opts.max_step / largest
             q = np.minimum(np.maximum(q + step, lower), upper)  # np.clip, without its overhead

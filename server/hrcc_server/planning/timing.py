@@ -449,11 +449,11 @@ def stream_excess(robot: RobotModel, q: np.ndarray, dt: float, limits: StreamLim
     """The worst ratio of finite-difference velocity, acceleration, jerk (per axis; with
     ``at_rest`` the stream at rest before and after, else a stretch of one as it is) and,
     with ``tcp``, TCP speed to their limits."""
-    padded = np.vstack([q[:1]] * 3 + [q] + [q[-1:]] * 3) if at_rest else q
+    difference = np.vstack([q[:1]] * 3 + [q] + [q[-1:]] * 3) if at_rest else q
     ratios = {}
     for order, name in ((1, "velocity"), (2, "acceleration"), (3, "jerk")):
-        rate = np.abs(np.diff(padded, order, axis=0)) / dt**order
-        ratios[name] = float(np.max(rate / getattr(limits, name)))
+        difference = np.diff(difference, axis=0)  # of the last order: np.diff(q, order)
+        ratios[name] = float(np.max(np.abs(difference) / dt**order / getattr(limits, name)))
     if not tcp:
         return ratios
     points = _tracked_points(robot, q, tcp_points)
