@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import time
 
 import pytest
@@ -150,6 +151,19 @@ def test_a_client_that_vanishes_is_dropped_and_its_service_fails_waiting_callers
     assert server.call(lambda: "/ghost" not in server.app.bus.services)
     assert any(r.levelname == "WARNING" and "stopped answering pings" in r.getMessage()
                and r.getMessage().startswith("client ") for r in caplog.records)
+    peer.close()
+
+
+def test_a_close_without_a_status_code_is_a_normal_close_not_a_warning(server, caplog):
+    """roslibpy closes with a close frame that has no status (code 1005): no news."""
+    caplog.set_level(logging.INFO, logger="hrcc.bridge")
+    before = server.call(lambda: len(server.app.bridge.sessions))
+    peer = raw_tcp_client(server.app.port)
+    assert wait_until(lambda: server.call(lambda: len(server.app.bridge.sessions)) > before)
+    peer.sendall(bytes([0x88, 0x80]) + b"\0\0\0\0")  # FIN + close, masked, empty payload
+    assert wait_until(lambda: server.call(lambda: len(server.app.bridge.sessions)) == before)
+    ended = [r for r in caplog.records if "disconnected" in r.getMessage()]
+    assert ended and all(r.levelname == "INFO" for r in ended), [r.getMessage() for r in ended]
     peer.close()
 
 

@@ -297,7 +297,7 @@ class BridgeServer:
             return (f"it stopped answering pings ({self.config.ping_interval:g} s interval, "
                     f"{self.config.ping_timeout:g} s time-out): it vanished")
         code = sent.code if sent is not None and sent.code == 1009 else websocket.close_code
-        if code in (None, 1000, 1001):
+        if code in NORMAL_CLOSES:
             return ""
         if code == 1009:
             return (f"a message was larger than the {self.config.max_message_bytes} byte limit "
@@ -308,6 +308,9 @@ class BridgeServer:
 
 
 ECHO_CHARS = 1000  # a name longer than this is not echoed in an error reply
+# Closes that are no news: none sent, normal, going away, and 1005, a close frame without a
+# status code (RFC 6455 7.1.5), which roslibpy's and roslibjs's clients send on close().
+NORMAL_CLOSES = (None, 1000, 1001, 1005)
 
 
 def _limits(config: BridgeConfig) -> str:
