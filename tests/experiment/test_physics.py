@@ -120,3 +120,84 @@ def test_a_restarted_served_site_has_its_placed_blocks_where_its_snapshot_says()
     np.testing.assert_allclose(physics.placed_poses()["block-1"], settled, atol=1e-4)
     stack = site.stacks["block"]
     np.testing.assert_allclose(physics.block_pose(2), stack.item_frame(2), atol=1e-4)
+
+
+# -- the robot's links in the physics ---------------------------------------------------------
+
+BENT = np.array([1.0, 0.0, -0.3, 0.7, 0.0, 2.1, 0.0])  # rail 1 m; the tool turned back over
+# the forearm (A5 120 deg), so the wrist's housing (link_5) leads along the rail at 1 m height
+
+
+def _robot_site(stud=None):
+    from hrcc_server.planning.robot import RobotModel
+    from hrcc_server.sim.arm_chain import arm_chain
+
+    robot = RobotModel.load()
+    wrist = robot.frame_pose(BENT, "link_5")[:3, 3]  # pinocchio's kinematics, not MuJoCo's
+    # a stud 300 mm ahead of the wrist's axis: its face 281 mm, link_5's round (radius 130 mm
+    # in the URDF) 151 mm away
+    stud = stud or Box(translation_matrix([wrist[0] + 0.3, wrist[1], 0.6]), STUD.half)
+    return robot, PhysicsSite(stud, _stack(), tcp=robot.fk,
+                              arm=arm_chain(robot, lambda q: np.asarray(q, float)))
+
+
+def _along_the_rail(metres, speed):
+    steps = round(metres / speed / 0.004)
+    return [BENT + [s, 0, 0, 0, 0, 0, 0] for s in np.linspace(0, metres, steps + 1)]
+
+
+@pytest.mark.parametrize("speed", [0.1, 0.5])  # 0.4 and 2 mm per RSI cycle
+def test_a_link_driven_into_the_stud_is_a_collision_naming_the_link(speed):
+    """The rail carries the bent arm toward the stud with the gripper 300 mm from it: nothing
+    but the link can touch, so a site without the links (or whose leaps pass them by) would
+    let it run through. It stops where link_5's round meets the stud's face, at either speed
+    (the fast one leaps shorter, never past a contact)."""
+    _, site = _robot_site()
+    line = _along_the_rail(0.2, speed)
+    site.stand_at(line[0])
+    stopped = site.follow(line)
+    assert stopped is not None, "the link went through the stud"
+    assert site.failure.cause == COLLIDE_STUD
+    assert site.failure.detail == "link_5 touched the stud"
+    travelled = line[stopped][0] - BENT[0]
+    assert travelled == pytest.approx(0.151, abs=0.0005 + speed * 0.004)
+
+
+def test_a_link_stop_is_the_same_every_run():
+    stops = []
+    for _ in range(2):
+        _, site = _robot_site()
+        line = _along_the_rail(0.2, 0.5)
+        site.stand_at(line[0])
+        stops.append((site.follow(line), site.failure.time_s,
+                      site.data.qpos.copy().tobytes()))
+    assert stops[0] == stops[1]
+
+
+def test_the_links_stand_where_the_robot_models_kinematics_put_them_and_touch_nothing():
+    """The served block site at the robot's home and at random joints within the limits: each
+    link body at pinocchio's pose of its joint (the true joints: offsets drawn), and standing
+    at home for a second, no link touches the ground, the rail or anything else."""
+    import pinocchio as pin
+    from hrcc_server.planning.robot import RobotModel
+    from hrcc_server.robot_server import HOME_RAIL
+    from hrcc_server.sim.errors import ErrorModel
+    from hrcc_server.sim.physics_cell import physics_site
+    from hrcc_server.sim.site import make_site
+
+    robot = RobotModel.load()
+    drawn = ErrorModel().draw(3)
+    physics = physics_site(make_site("blocks", 1), robot, drawn)
+    data = robot.model.createData()
+    rng = np.random.default_rng(0)
+    for q in rng.uniform(robot.limits.lower, robot.limits.upper, (5, robot.nq)):
+        physics.stand_at(q)
+        pin.forwardKinematics(robot.model, data, drawn.true_q(q))
+        for joint in range(1, robot.model.njoints):
+            body = physics.model.body(robot.model.names[joint]).id
+            np.testing.assert_allclose(physics.data.xpos[body], data.oMi[joint].translation,
+                                       atol=1e-6)
+            np.testing.assert_allclose(physics.data.xmat[body].reshape(3, 3),
+                                       data.oMi[joint].rotation, atol=1e-6)
+    physics.stand_at(robot.home(HOME_RAIL))
+    assert physics.settle(1.0) and physics.failure is None, physics.failure

@@ -6,17 +6,21 @@ What is simulated and what is not (docs/experiments.md):
 * the gripper is a free body welded (stiffly: 4 ms time constant) to a MuJoCo *mocap* body
   that follows the TCP pose the real kinematics
   (``RobotModel.fk``, perturbed by the error model's robot errors) computes from every 4 ms
-  point of the executed joint trajectory — the KR 120 links themselves are not in the physics
-  (their collisions are the planner's job and are checked there);
+  point of the executed joint trajectory;
 * its two jaws are position-actuated slide joints closing symmetrically about the TCP, so
   closing centres the block between them (the compensation the paper notes in section 6);
 * blocks are free bodies (wood, 1 kg) stacked where the site drew the stack; the stud is a fixed
-  box where the site drew it; the ground is a plane.
+  box where the site drew it; the ground is a plane;
+* the robot's links (rail bed, carriage, base, link_1..link_6, tool changer, camera: the URDF's
+  primitives, ``arm_chain``) are a kinematic chain whose joints are set to the true joints of
+  the followed point before every physics step.
 
 Contacts are read after every physics step and named by what touched what: the held block or a
 jaw against the stud is a collision with the stud, the held block against the ground before the
-release is a hit on the ground (the paper's "excessive force on the end effector"), and so on
-(:data:`CAUSES`). The first one ends the motion, as a real cell's collision detection would.
+release is a hit on the ground (the paper's "excessive force on the end effector"), a link
+against the stud, the ground or a block is the same cause naming the link ("link_5 touched the
+stud"), and so on (:data:`CAUSES`). The first one ends the motion, as a real cell's collision
+detection would.
 """
 
 from __future__ import annotations
@@ -28,7 +32,8 @@ from typing import ClassVar
 import mujoco
 import numpy as np
 from hrcc.frames import invert
-from scipy.spatial.transform import Rotation
+
+from .arm_chain import GRIPPER_BITS, ArmChain, HeldArm, quat_wxyz, turn_angle, vec_text
 
 TIMESTEP = 0.002  # s: two physics steps per 4 ms RSI cycle
 CYCLE = 0.004  # s: the RSI interpolation cycle the driver streams at
@@ -96,6 +101,7 @@ class PhysicsSite:
     time_s: float = 0.0
     release_pose: dict[str, np.ndarray] = field(default_factory=dict)  # just before release
     phase: str = ""  # what the robot is doing: a plan segment's name, "close", "release"
+    arm: ArmChain | None = None  # the robot's links; None: the gripper alone (samples are poses)
 
     def __post_init__(self) -> None:
         self.model = mujoco.MjModel.from_xml_string(self._xml())
@@ -103,6 +109,8 @@ class PhysicsSite:
         self._body = {mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, i): i
                       for i in range(self.model.nbody)}
         self._mocap = int(self.model.body_mocapid[self._body["target"]])
+        self._arm = HeldArm(self.arm, self.model) if self.arm is not None else None
+        self._link_of = self.arm.link_of() if self.arm is not None else {}
         mujoco.mj_forward(self.model, self.data)
         self._jaw_target = 0.0
         self._hand_qpos = self.model.jnt_qposadr[self.model.body_jntadr[self._body["hand"]]]
@@ -148,7 +156,7 @@ class PhysicsSite:
             f'<body name="jaw{side}" gravcomp="1" pos="0 {sign * opened:.6f} {-jz:.6f}">'
             f'<joint name="jaw{side}" type="slide" axis="0 {-sign} 0" range="-0.01 0.2" '
             f'damping="40"/><geom name="jaw{side}" type="box" size="{jx} {jy} {jz}" mass="0.3" '
-            f'condim="4" friction="{JAW_FRICTION} 0.05 0.0001"/></body>'
+            f'condim="4" friction="{JAW_FRICTION} 0.05 0.0001" {GRIPPER_BITS}/></body>'
             for side, sign in (("L", 1), ("R", -1)))
         actuators = "".join(
             f'<position name="jaw{side}" joint="jaw{side}" kp="{JAW_STIFFNESS}" '
@@ -163,12 +171,13 @@ class PhysicsSite:
     <geom name="ground" type="plane" size="10 10 0.1" friction="{WOOD_FRICTION} 0.005 0.0001"/>
     {self._fixed_xml()}
     {self._items_xml()}
+    {self.arm.xml() if self.arm is not None else ""}
     <body name="target" mocap="true" pos="0 0 3"/>
     <body name="hand" pos="0 0 3" gravcomp="1">
       <inertial pos="0 0 -0.17" mass="{HAND_MASS}" diaginertia="0.1 0.1 0.1"/>
       <freejoint/>
       <geom name="palm" type="box" size="0.07 0.11 0.06" pos="0 0 -0.17"
-            mass="0"/>
+            mass="0" {GRIPPER_BITS}/>
       {jaws}
     </body>
   </worldbody>
@@ -189,7 +198,19 @@ class PhysicsSite:
         self.data.qpos[a:a + 3] = world_T_tcp[:3, 3]
         self.data.qpos[a + 3:a + 7] = _quat_array(world_T_tcp)
         self.data.qvel[d:d + 6] = 0.0
+        if self._arm is not None:
+            self._arm.hold(self.data)
         mujoco.mj_forward(self.model, self.data)
+
+    def stand_at(self, sample: np.ndarray) -> None:
+        """Put the robot (its links and the gripper) where it stands at one RSI point, without
+        simulating the way there (the scan's moves)."""
+        self._arm_at(sample)
+        self.place_hand(self.tcp(np.asarray(sample, float)))
+
+    def _arm_at(self, sample: np.ndarray) -> None:
+        if self._arm is not None:
+            self._arm.at(np.asarray(sample, float))
 
     def follow(self, samples: Sequence[np.ndarray]) -> int | None:
         """Follow one motion's joint vectors, one RSI cycle apart, and arrive at its end.
@@ -204,24 +225,24 @@ class PhysicsSite:
         """Follow joint vectors one RSI cycle apart (a motion's, or a stretch of a controller's
         stream). Returns the index of the point where a failure stopped it, or None.
 
-        While the gripper and its block are more than :data:`FAR` from everything else nothing
-        can touch, so up to :data:`LEAP` points (fewer, if the TCP would travel more than half
-        of FAR) are passed kinematically at once (the hand and what it holds put at the last
-        of them); near anything every 4 ms point is simulated."""
+        While the gripper, its block and the links are more than :data:`FAR` from everything
+        else nothing can touch, so up to :data:`LEAP` points (fewer, if any of their points
+        could travel more than half of FAR) are passed kinematically at once (the links, the
+        hand and what it holds put at the last of them); near anything every 4 ms point is
+        simulated."""
         index, count = 0, len(samples)
         while index < count:
             if self.failure is not None:
                 return index
             if count - index > 1 and self._far():
                 leap = min(count - index, LEAP)
-                pose = self.tcp(np.asarray(samples[index + leap - 1], float))
-                travel = float(np.linalg.norm(pose[:3, 3] - self._hand_pose()[:3, 3]))
+                travel = self._travel(samples[index + leap - 1])
                 if travel > FAR / 2 and leap > 1:  # fast: shorter leaps, never into contact
                     leap = max(1, int(leap * FAR / 2 / travel))
-                    pose = self.tcp(np.asarray(samples[index + leap - 1], float))
                 index += leap
-                self._leap(pose, leap)
+                self._leap(samples[index - 1], leap)
                 continue
+            self._arm_at(samples[index])
             self._set_mocap(self.tcp(np.asarray(samples[index], float)))
             if not self._step(CYCLE):
                 return index
@@ -239,18 +260,51 @@ class PhysicsSite:
                 return False
         return True
 
-    def _far(self) -> bool:
-        """Nothing within FAR of the gripper or the held block."""
-        moving = self._gripper_geoms + ([self._block_geoms[self.held]]
-                                        if self.held is not None else [])
-        others = [g for k, g in enumerate(self._block_geoms) if k != self.held] + \
-            self._world_geoms
-        return all(mujoco.mj_geomDistance(self.model, self.data, a, b, FAR, None) >= FAR
-                   for a in moving for b in others)
+    def _hand_geoms(self) -> list[int]:
+        """The gripper's geoms and the held block's."""
+        return self._gripper_geoms + ([self._block_geoms[self.held]]
+                                      if self.held is not None else [])
 
-    def _leap(self, world_T_tcp: np.ndarray, points: int) -> None:
+    def _moving_geoms(self) -> list[int]:
+        """The hand's geoms and the links' (not the rail's fixed bed)."""
+        return self._hand_geoms() + (self._arm.geoms if self._arm is not None else [])
+
+    def _far(self) -> bool:
+        """Nothing within FAR of the gripper, the held block or a link. Bounding spheres first
+        (MuJoCo's ``geom_rbound``): only the pairs whose spheres come within FAR are measured."""
+        moving = np.array(self._moving_geoms())
+        others = np.array([g for k, g in enumerate(self._block_geoms) if k != self.held] +
+                          self._world_geoms)
+        xpos, rbound = self.data.geom_xpos, self.model.geom_rbound
+        plane = self.model.geom_type[others] == mujoco.mjtGeom.mjGEOM_PLANE
+        gap = np.linalg.norm(xpos[moving][:, None] - xpos[others][None], axis=2) - \
+            rbound[moving][:, None] - rbound[others][None]
+        for column in np.flatnonzero(plane):  # a plane's sphere is nothing: its height
+            normal = self.data.geom_xmat[others[column]].reshape(3, 3)[:, 2]
+            gap[:, column] = (xpos[moving] - xpos[others[column]]) @ normal - rbound[moving]
+        return all(mujoco.mj_geomDistance(self.model, self.data, int(moving[i]),
+                                          int(others[j]), FAR, None) >= FAR
+                   for i, j in np.argwhere(gap < FAR))
+
+    def _travel(self, sample: np.ndarray) -> float:
+        """An upper bound of how far any point of the gripper, its block or a link travels
+        from where it is to where ``sample`` puts it: the TCP's shift plus its turn times the
+        hand's reach, and the links' (``HeldArm.travel``)."""
+        pose, hand = self.tcp(np.asarray(sample, float)), self._hand_pose()
+        geoms = self._hand_geoms()
+        reach = np.linalg.norm(self.data.geom_xpos[geoms] - hand[:3, 3], axis=1) + \
+            self.model.geom_rbound[geoms]
+        turn = float(turn_angle(hand[:3, :3], pose[:3, :3])[0])
+        travel = float(np.linalg.norm(pose[:3, 3] - hand[:3, 3])) + turn * float(reach.max())
+        if self._arm is not None:
+            travel = max(travel, self._arm.travel(np.asarray(sample, float), self.data))
+        return travel
+
+    def _leap(self, sample: np.ndarray, points: int) -> None:
+        world_T_tcp = self.tcp(np.asarray(sample, float))
         held = None if self.held is None else self.block_pose(self.held)
         before = self._hand_pose()
+        self._arm_at(sample)
         self.place_hand(world_T_tcp)
         if held is not None:
             self._put_block(self.held, world_T_tcp @ invert(before) @ held)
@@ -364,6 +418,8 @@ class PhysicsSite:
     def _step(self, seconds: float) -> bool:
         self.data.ctrl[self._jaw_actuators] = self._jaw_target
         for _ in range(max(1, round(seconds / TIMESTEP))):
+            if self._arm is not None:
+                self._arm.hold(self.data)  # the links are where the joints are, not pushed
             mujoco.mj_step(self.model, self.data)
             self.time_s += TIMESTEP
             if self.failure is None and self.judge:
@@ -395,7 +451,11 @@ class PhysicsSite:
                 self._fail(DROPPED, f"the block slipped {slip * 1000:.0f} mm in the jaws")
 
     def _cause(self, mine: str, other: str, held: str | None) -> tuple[str, str] | None:
-        """What a contact of the gripper or the held block (``mine``) with ``other`` means."""
+        """What a contact of the gripper, the held block or a link (``mine``) with ``other``
+        means."""
+        link = self._link_of.get(mine)
+        if link is not None:
+            return self._link_cause(link, other, held)
         if mine != held and mine not in _GRIPPER:
             return None
         what = f"the held {self.NOUN}" if mine == held else f"the gripper ({mine})"
@@ -414,6 +474,22 @@ class PhysicsSite:
         rest = geom[len(self.ITEM):]
         return int(rest) if geom.startswith(self.ITEM) and rest.isdigit() else None
 
+    def _link_cause(self, link: str, other: str, held: str | None) -> tuple[str, str] | None:
+        """A link touching the stud, the ground or any block (the links touch nothing else)."""
+        if other == "stud":
+            return COLLIDE_STUD, f"{link} touched the stud"
+        if other == "ground":
+            return HIT_GROUND, f"{link} touched the ground"
+        if other not in self._geom_names:
+            return None
+        geom = self._geom_names.index(other)
+        if geom not in self._block_geoms:
+            return OTHER, f"{link} touched {other}"
+        index = self._block_geoms.index(geom)
+        what = ("the held block" if other == held else f"the placed {self.placed[index]}"
+                if index in self.placed else "a block of the stack")
+        return COLLIDE_BLOCK, f"{link} touched {what}"
+
     def _fail(self, cause: str, detail: str) -> bool:
         if self.failure is None:
             self.failure = Failure(cause, detail, self.time_s, self.phase)
@@ -424,13 +500,7 @@ _GRIPPER = ("palm", "jawL", "jawR")
 _LEAVING_THE_FLOOR = ("close", "lift")  # the bottom block of the stack lies on the floor
 
 
-def _vec(values) -> str:
-    return " ".join(f"{float(v):.6f}" for v in values)
-
-
-def _quat_array(pose: np.ndarray) -> np.ndarray:
-    x, y, z, w = Rotation.from_matrix(pose[:3, :3]).as_quat()
-    return np.array([w, x, y, z])
+_vec, _quat_array = vec_text, quat_wxyz  # the MJCF helpers the links' chain shares
 
 
 def _quat(pose: np.ndarray) -> str:

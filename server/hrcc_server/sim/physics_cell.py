@@ -1,6 +1,9 @@
 """The robot's ports onto the MuJoCo block site: a driver that streams each executed joint
 trajectory into the physics, and a gripper that closes and opens its jaws there.
 
+The site holds the robot's links too (``arm_chain``): every followed point sets them to the
+true joints, the same ones the gripper's TCP is computed from.
+
 The driver reports the commanded joints as its own (as a KUKA's encoders do: the joints the
 controller thinks it reached), while the physics moves the gripper to where those joints truly
 put the TCP under the drawn errors. A collision found by the physics ends the motion there and
@@ -22,6 +25,7 @@ from ..drivers.results import ABORTED, ExecutionResult
 from ..planning.pick_place import motion_pieces
 from ..planning.robot import RobotModel
 from ..planning.timing import STREAM_PERIOD
+from .arm_chain import arm_chain
 from .errors import DrawnErrors
 from .kinematic import KinematicRobot, joint_points
 from .physics import Box, Failure, PhysicsSite
@@ -30,9 +34,9 @@ from .site import SimulatedSite
 
 def physics_site(site: SimulatedSite, robot: RobotModel, drawn: DrawnErrors,
                  judge: bool = True) -> PhysicsSite:
-    """The block site's world in MuJoCo, the gripper following ``robot``'s true TCP: the
-    blocks left on the stack, and those ``site`` says were placed where it says (a server
-    restarted on its journal)."""
+    """The block site's world in MuJoCo, the gripper following ``robot``'s true TCP and its
+    links at the true joints: the blocks left on the stack, and those ``site`` says were placed
+    where it says (a server restarted on its journal)."""
     stud = site.design.get("stud")
     low, high = stud.mesh.bounds()
     centre = translation_matrix((low + high) / 2)
@@ -49,7 +53,8 @@ def physics_site(site: SimulatedSite, robot: RobotModel, drawn: DrawnErrors,
         return drawn.moved(robot.fk(drawn.true_q(q)))
 
     return PhysicsSite(stud_box, boxes, tcp, block_width=2 * half[1], judge=judge,
-                       placed=placed)
+                       placed=placed,
+                       arm=arm_chain(robot, drawn.true_q))
 
 
 def phase_of(approval: str) -> str:
@@ -63,13 +68,13 @@ class PhysicsRobot(KinematicRobot):
     """Executes trajectories in the physics, one 4 ms point after another.
 
     Scan moves (approvals ending ``:scanN``) carry nothing and go through free space: the
-    gripper is put at their end without simulating the way (it saves most of the motion time).
+    robot is put at their end without simulating the way (it saves most of the motion time).
     """
 
     def __init__(self, home: np.ndarray, physics: PhysicsSite, drawn: DrawnErrors) -> None:
         super().__init__(home)
         self.physics, self.drawn = physics, drawn
-        physics.place_hand(physics.tcp(self.q))
+        physics.stand_at(self.q)
 
     def execute(self, joint_trajectory_msg: dict[str, Any], approval: str) -> ExecutionResult:
         refused = self.refusal(joint_trajectory_msg, approval)
@@ -81,7 +86,7 @@ class PhysicsRobot(KinematicRobot):
         self.drawn.new_motion()
         self.physics.phase = phase_of(approval)
         if ":scan" in approval:
-            self.physics.place_hand(self.physics.tcp(points[-1]))
+            self.physics.stand_at(points[-1])
             self.q = points[-1]
             return self.completed(joint_trajectory_msg)
         stopped = self.physics.follow(_Phased(points, approval, self.physics))

@@ -87,7 +87,7 @@ class ServedPhysics:
         first, rows = await asyncio.to_thread(self.driver.sim.positions_since, 0)
         self._seen = first + len(rows)
         q = await asyncio.to_thread(self.driver.current_q)
-        self.physics.place_hand(self.physics.tcp(q))
+        self.physics.stand_at(q)
         self._thread = threading.Thread(target=self._run, name="hrcc-physics", daemon=True)
         self._thread.start()
 
