@@ -13,7 +13,7 @@ the execution returns ``aborted`` with the cause, like a controller's collision 
 from __future__ import annotations
 
 from bisect import bisect_right
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -49,12 +49,18 @@ def physics_site(site: SimulatedSite, robot: RobotModel, drawn: DrawnErrors,
     placed = {len(boxes) + k: design_id for k, design_id in enumerate(site.placed)}
     boxes += [Box(site.placed[design_id], half) for design_id in site.placed]
 
+    return PhysicsSite(stud_box, boxes, true_tcp(robot, drawn), block_width=2 * half[1],
+                       judge=judge, placed=placed,
+                       arm=arm_chain(robot, drawn.true_q))
+
+
+def true_tcp(robot: RobotModel, drawn: DrawnErrors) -> Callable[[np.ndarray], np.ndarray]:
+    """Where the TCP truly is at the commanded joints ``q`` under the drawn robot errors."""
+
     def tcp(q: np.ndarray) -> np.ndarray:
         return drawn.moved(robot.fk(drawn.true_q(q)))
 
-    return PhysicsSite(stud_box, boxes, tcp, block_width=2 * half[1], judge=judge,
-                       placed=placed,
-                       arm=arm_chain(robot, drawn.true_q))
+    return tcp
 
 
 def phase_of(approval: str) -> str:
