@@ -4,7 +4,9 @@ gaps     Table 3: block pick-and-place success versus gap, in the MuJoCo physics
          the error model, the stud built into the first block's place in half the trials;
 blocks   Table 4: placement RMSE/STD per axis against the independent truth, no gaps (the
          paper's Gazebo setting: ground-truth tags by default), read just before the release;
-drywall  Table 5: the same for the panels on the deviated wall frame (kinematic site).
+drywall  Table 5: the same for the panels on the deviated wall frame, in the MuJoCo drywall
+         site (panels with mass held by the frame's magnets), just before the release and
+         after settling; a panel that falls off the magnets or is pressed into the frame fails.
 """
 
 from __future__ import annotations

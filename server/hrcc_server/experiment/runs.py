@@ -13,9 +13,11 @@ from rich.table import Table
 from ..planning.robot import RobotModel
 from ..sim.errors import ErrorModel
 from ..sim.physics import CAUSES
+from ..sim.physics_drywall import CAUSES as DRYWALL_CAUSES
 from .tables import (
     AXES,
     PAPER_TABLE3,
+    drywall_table,
     pose_table,
     table3,
     write_pose_table,
@@ -82,8 +84,8 @@ def print_table3(console: Console, table: dict[str, Any]) -> None:
             console.print(f"  {row['gap_mm']:g} mm, {detail}")
 
 
-def causes_text(failures: dict[str, int]) -> str:
-    return ", ".join(f"{c.replace('_', ' ')} ({failures[c]})" for c in CAUSES
+def causes_text(failures: dict[str, int], causes: tuple[str, ...] = CAUSES) -> str:
+    return ", ".join(f"{c.replace('_', ' ')} ({failures[c]})" for c in causes
                      if failures.get(c)) or "—"
 
 
@@ -109,15 +111,20 @@ def run_blocks(console: Console, trials: int, seed: int, errors: ErrorModel, per
 
 def run_drywall(console: Console, trials: int, seed: int, errors: ErrorModel, perception: str,
                 settings: dict[str, Any], out: Path) -> list[Path]:
+    """Table 5 in the drywall physics: each panel just before its release (as the paper
+    measures) and, held by the magnets, after settling; the failures by cause."""
     robot = RobotModel.load()
-    placed = []
+    results = []
     with _progress(console) as progress:
         job = progress.add_task("Table 5 tasks", total=trials)
         for k in range(trials):
-            placed += run_drywall_trial(robot, seed + k, errors, perception)
+            results.append(run_drywall_trial(robot, seed + k, errors, perception))
             progress.advance(job)
-    table = pose_table("drywall", placed, settings)
-    print_pose_table(console, "Table 5 (drywall, at release)", table)
+    table = drywall_table(results, settings)
+    print_pose_table(console, "Table 5 (drywall, just before release)", table)
+    for result in results:
+        if result.failure is not None:
+            console.print(f"  seed {result.seed}: {result.failure}: {result.detail}")
     return write_pose_table("table5", table, out)
 
 
@@ -133,4 +140,9 @@ def print_pose_table(console: Console, title: str, table: dict[str, Any]) -> Non
         view.add_row(f"paper {key.upper()}", *(f"{v:.2e}" for v in table["paper"][key]))
     if "settled" in table:
         view.add_row("RMSE settled", *(f"{v:.2e}" for v in table["settled"]))
+    if "settled_std" in table:
+        view.add_row("STD settled", *(f"{v:.2e}" for v in table["settled_std"]))
     console.print(view)
+    if "failures" in table:
+        console.print(f"{table['held']} of {table['released']} panels released held by the "
+                      f"magnets; failures: {causes_text(table['failures'], DRYWALL_CAUSES)}")

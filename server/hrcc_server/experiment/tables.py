@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from ..sim.physics import CAUSES
-from .trials import TrialResult
+from .trials import DrywallResult, TrialResult
 
 # Table 3 of the paper: per gap (mm) success rate (%), successful placements, failures.
 PAPER_TABLE3 = {
@@ -73,6 +73,24 @@ def pose_table(scenario: str, errors: Sequence[Sequence[float]], settings: dict[
             "settings": settings}
 
 
+def drywall_table(results: Sequence[DrywallResult], settings: dict[str, Any]) -> dict[str, Any]:
+    """Table 5: the panels' errors just before release (``rmse``, ``std``, ``errors``), those
+    the magnets held after settling (``settled``, ``settled_std``, ``settled_errors``), how
+    many were released and held, and the tasks' failures by cause."""
+    table = pose_table("drywall", [e for r in results for e in r.release_errors], settings)
+    settled = pose_table("drywall", [e for r in results for e in r.settled_errors], settings)
+    failures: dict[str, int] = {}
+    for r in results:
+        if r.failure is not None:
+            failures[r.failure] = failures.get(r.failure, 0) + 1
+    table.update(settled=settled["rmse"], settled_std=settled["std"],
+                 settled_errors=settled["errors"], released=table["components"],
+                 held=settled["components"], tasks=len(results), failures=failures,
+                 failure_details=[f"seed {r.seed}: {r.detail}" for r in results
+                                  if r.failure is not None])
+    return table
+
+
 def _rms(values: Sequence[float]) -> float | None:
     return float(np.sqrt(np.mean(np.square(values)))) if values else None
 
@@ -112,6 +130,9 @@ def write_pose_table(name: str, table: dict[str, Any], out: Path) -> list[Path]:
     for key in ("rmse", "std"):
         writer.writerow([key, *table[key]])
         writer.writerow([f"paper_{key}", *table["paper"][key]])
+    for key in ("settled", "settled_std"):  # Table 5's (and 4's) poses after settling
+        if key in table:
+            writer.writerow([{"settled": "settled_rmse"}.get(key, key), *table[key]])
     write_atomic(out / f"{name}.csv", buffer.getvalue())
     _plot_errors(name, table, out / f"{name}.png")
     return [out / f"{name}.json", out / f"{name}.csv", out / f"{name}.png"]

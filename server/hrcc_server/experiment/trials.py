@@ -301,32 +301,37 @@ def _stud_error(twin: Twin, site: SimulatedSite) -> list[float]:
     return ((detected[:3, 3] - site.truth["stud"][:3, 3]) * 1000).tolist()
 
 
-def run_drywall_trial(robot: RobotModel, seed: int, errors: ErrorModel,
-                      perception: str = "truth") -> list[list[float]]:
-    """Table 5: one drywall task on the kinematic site (no physics: the panels are placed where
-    the true TCP lets go of them). Errors of each panel just before release against the
-    truth drawn for the frame."""
-    from ..sim.site import make_site
-    from ..workflow.cell import SimulatedGripper
+@dataclass
+class DrywallResult:
+    """One drywall task in the physics: each panel's error just before its release and, for
+    those the magnets hold, after settling (x, y, z m; roll, pitch, yaw rad, against the
+    frame's drawn transform); the first failure."""
 
+    seed: int
+    release_errors: list[list[float]] = field(default_factory=list)
+    settled_errors: list[list[float]] = field(default_factory=list)
+    failure: str | None = None  # physics_drywall.CAUSES
+    detail: str = ""
+    wall_s: float = 0.0
+
+
+def run_drywall_trial(robot: RobotModel, seed: int, errors: ErrorModel,
+                      perception: str = "truth") -> DrywallResult:
+    """Table 5: one drywall task in the MuJoCo drywall site (``sim.physics_drywall``): the
+    panels picked by their handles, carried and let go on the frame, held there by the
+    magnets or not. The task ends at its first failure, as the block trials do."""
+    from ..sim.physics_drywall import drywall_physics
+    from ..sim.site import make_site
+
+    began = time.perf_counter()
     site = make_site("drywall", seed)
     drawn = errors.draw(seed)
     site.tag_errors = {i: drawn.tag_error(i) for i, _, _ in site.marker_poses()}
-    driver = KinematicRobot(robot.home(HOME_RAIL))
-
-    class TrueGripper(SimulatedGripper):
-        """Grasps and releases where the robot truly is, not where it thinks it is."""
-
-        def close(self, target, world_T_tcp):
-            super().close(target, drawn.moved(robot.fk(drawn.true_q(driver.q))))
-
-        def open(self, world_T_tcp):
-            drawn.new_motion()
-            super().open(drawn.moved(robot.fk(drawn.true_q(driver.q))))
-
+    physics = drywall_physics(site, robot, drawn)
+    driver = PhysicsRobot(robot.home(HOME_RAIL), physics, drawn)
     twin = Twin()
     twin.load(site.design)
-    planner = CellPlanner(robot, PickPlaceOptions(timing=TimingOptions(tcp_speed_cap=1.0)))
+    planner = CellPlanner(robot, PickPlaceOptions(timing=TimingOptions(tcp_speed_cap=TCP_SPEED)))
     cell = SimCell(site, robot)
     settings = TrialSettings(0.0, False, seed, errors, perception, aware=False)
 
@@ -334,10 +339,23 @@ def run_drywall_trial(robot: RobotModel, seed: int, errors: ErrorModel,
         return setup.scan_views(site.design, planner.ik_flange(twin), driver.current_q())
 
     scanner = _scanner(robot, site, drawn, driver, settings, {}, views_for)
-    workflow = Workflow(twin, planner, driver, TrueGripper(site), TrialDecider(),
+    workflow = Workflow(twin, planner, driver, PhysicsGripper(physics), TrialDecider(),
                         lambda topic, msg: None, scanner=scanner,
                         scan_qs=lambda: views_for(cell.scan_setup()),
                         settings=WorkflowSettings(gripper_dwell=0.0))
-    workflow.run()
-    return [pose_error(site.placed[r.design_id], site.truth_frame(r.design_id))
-            for r in twin.records if r.design_id in site.placed]
+    report = workflow.run()
+    physics.settle()
+    result = DrywallResult(seed)
+    for index, design_id in physics.placed.items():
+        truth = site.truth_frame(design_id)
+        result.release_errors.append(pose_error(physics.release_pose[design_id], truth))
+        if physics.on_magnets(index):
+            result.settled_errors.append(pose_error(physics.block_pose(index), truth))
+    if physics.failure is not None:
+        failure = physics.failure
+        result.failure = failure.cause
+        result.detail = f"{failure.detail} ({failure.phase})" if failure.phase else failure.detail
+    elif len(physics.placed) < len(site.design.targets_in_order()):
+        result.failure, result.detail = OTHER, report.aborted or "not every panel was placed"
+    result.wall_s = time.perf_counter() - began
+    return result
