@@ -76,8 +76,9 @@ class ServerOptions:
                             f"{', '.join(SCENARIOS)}", 2)
         if self.physics and self.scenario != "blocks":
             raise HrccError(f"--physics needs --sim blocks, not --sim "
-                            f"{self.scenario or 'none'}: only the block site has a physics "
-                            "(the drywall frame's magnets are not modelled)", 2)
+                            f"{self.scenario or 'none'}: only the block site is served in "
+                            "the physics (the drywall physics runs in hrcc experiment drywall)",
+                            2)
         if self.errors != "none" and not self.physics:
             raise HrccError(f"--errors {self.errors} draws the physics site's errors: it "
                             "needs --physics", 2)
