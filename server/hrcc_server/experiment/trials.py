@@ -1,9 +1,11 @@
-"""One trial of the block experiment: a fresh site, drawn errors, the real workflow, physics.
+"""One trial of the block experiment (``run_trial``) or one drywall task (``run_drywall_trial``):
+a fresh site, drawn errors, the real workflow, physics.
 
 The robot's side is the one a real cell runs: the workflow engine with the auto policy (every
 suggestion accepted, as in the paper's section 5.1), adaptation, the planner, AprilTag
 detection and fusion on images rendered from where the camera truly is. Only the world is
-simulated (``sim.physics``). The trial ends at its first failure, as in the paper.
+simulated (``sim.physics``, ``sim.physics_drywall``). The trial ends at its first failure, as
+in the paper.
 """
 
 from __future__ import annotations

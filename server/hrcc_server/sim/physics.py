@@ -1,5 +1,6 @@
 """The block site in MuJoCo: free blocks with mass and friction, the stud, the ground, and the
-paper's parallel gripper following the robot's TCP.
+paper's parallel gripper following the robot's TCP. The drywall case's world
+(``physics_drywall``) is a subclass of it: the same gripper, stepping and judge.
 
 What is simulated and what is not (docs/experiments.md):
 
@@ -448,7 +449,7 @@ class PhysicsSite:
             now = invert(self._hand_pose()) @ self.block_pose(self.held)
             slip = float(np.linalg.norm(now[:3, 3] - self._grasp_offset[:3, 3]))
             if slip > 0.01:
-                self._fail(DROPPED, f"the block slipped {slip * 1000:.0f} mm in the jaws")
+                self._fail(DROPPED, f"the {self.NOUN} slipped {slip * 1000:.0f} mm in the jaws")
 
     def _cause(self, mine: str, other: str, held: str | None) -> tuple[str, str] | None:
         """What a contact of the gripper, the held block or a link (``mine``) with ``other``
