@@ -58,13 +58,16 @@ from .physics import (
 )
 from .site import PALLET_HEIGHT, SimulatedSite
 
-# 12.5-12.7 mm gypsum board weighs 8-10 kg/m^2 (EN 520 type A boards; USG's 1/2 in board
-# 1.6-1.8 lb/ft^2 = 7.8-8.8 kg/m^2): the heavy end, so the magnets carry the most. The case
-# study's 1:2 scale halves the panels' sides, not the board: 7.4 kg large, 3.7 kg small.
+# Gypsum board is about 600-1000 kg/m^3 by type, and Russia's GOST caps standard board at
+# 1 kg/m^2 per mm (secondary web pages, docs/experiments.md): 10 kg/m^2 at 12.7 mm is
+# 790 kg/m^3, inside both. The case study's 1:2 scale halves the panels' sides, not the
+# board: 7.4 kg for a large panel, 3.7 kg for the small one.
 PANEL_AREAL_MASS = 10.0  # kg/m^2
-# Small neodymium pot magnets (16-25 mm) are rated 20-120 N of pull on thick steel: 60 N each,
-# one per 305 mm (12 in, the spacing drywall screws are driven at along a stud) of every member
-# a panel meets, at least one per member: 720 N for a large panel (73 N), 480 N for the small.
+# A 20 x 5 x 5 mm N38 neodymium ring magnet is rated 63.7 N of pull (dhit.pl, MP 20x5x5); a
+# magnet's hold against sliding off is about 1/5 of its pull (enesmagnets.pl): 60 N each, one
+# per 305 mm (12 in, a drywall screw spacing along a stud; not checked here) of every member a
+# panel meets, at least one: 12 magnets, 720 N of pull, ~144 N against sliding, for a large
+# panel's 73 N; 8 (480 N) for the small one.
 MAGNET_FORCE = 60.0  # N per magnet
 MAGNET_SPACING = 0.305  # m
 # MuJoCo's adhesion pulls only at a contact (with a margin its contact would hold the panel
