@@ -1,6 +1,8 @@
 """The KR 120 R2700-2 model: FK against poses computed by hand, limits, TCP, config errors."""
 
 import math
+import sys
+import threading
 
 import numpy as np
 import pytest
@@ -103,3 +105,31 @@ def test_config_errors_name_the_file_and_key(tmp_path):
         RobotModel.load(bad_frame)
     with pytest.raises(HrccError, match="rail travel"):
         RobotModel.load(rail_travel=-1.0)
+
+
+def test_threads_sharing_a_robot_model_each_get_their_own_poses(robot):
+    """The served cell asks one RobotModel for poses from several threads at once (the
+    planner's, the physics feed's): each must get the pose of its own joints. Each thread's
+    answers are compared with the same poses computed alone beforehand."""
+    rng = np.random.default_rng(7)
+    low, high = robot.limits.lower, robot.limits.upper
+    configurations = [list(rng.uniform(low, high, (300, robot.nq))) for _ in range(4)]
+    alone = [[robot.fk(q) for q in qs] for qs in configurations]
+    wrong: list[int] = []
+
+    def ask(index: int) -> None:
+        for q, expected in zip(configurations[index], alone[index]):
+            if not np.array_equal(robot.fk(q), expected):
+                wrong.append(index)
+
+    sys_interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)  # switch threads as often as the interpreter can
+    try:
+        threads = [threading.Thread(target=ask, args=(i,)) for i in range(4)]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join()
+    finally:
+        sys.setswitchinterval(sys_interval)
+    assert wrong == []

@@ -9,6 +9,7 @@ the world (BIM) frame.
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Tuple
@@ -62,7 +63,7 @@ class RobotModel:
         except (RuntimeError, ValueError) as exc:
             raise RobotConfigError(f"{urdf}: not a usable URDF ({exc})") from None
         self.name: str = config["robot"].get("name", urdf.stem)
-        self.data = self.model.createData()
+        self._thread_data = threading.local()
         self.joint_names: List[str] = list(self._key("joints", "names"))
         actual = [self.model.names[i] for i in range(1, self.model.njoints)]
         if actual != self.joint_names:
@@ -215,7 +216,7 @@ class RobotModel:
         # Frame placements are relative to the parent joint, which tcp and tool0 share.
         frame.placement = tool0.placement * se3(matrix)
         self.model.frames[self.frame_ids["tcp"]] = frame
-        self.data = self.model.createData()
+        self._thread_data = threading.local()  # every thread's Data afresh
 
     def check_q(self, q: Sequence[float], context: str = "joint state") -> np.ndarray:
         """``q`` as an array of nq finite numbers, else an HrccError naming what is wrong."""
@@ -240,14 +241,25 @@ class RobotModel:
         lower, upper = self.limits.lower - tolerance, self.limits.upper + tolerance
         return bool(np.all(q >= lower) and np.all(q <= upper))
 
+    @property
+    def data(self) -> pin.Data:
+        """This thread's pinocchio Data. Kinematics writes poses into it that a second call
+        reads back, so threads sharing one (the planner's, the served physics' feed, the
+        MoveIt façade's) could read each other's poses."""
+        data = getattr(self._thread_data, "data", None)
+        if data is None:
+            data = self._thread_data.data = self.model.createData()
+        return data
+
     def frame_pose(self, q: Sequence[float], frame: str = "tcp") -> np.ndarray:
         """World pose (4x4) of a frame: "tcp", "flange", "tool0", "arm_base", "camera" or a URDF
         frame name."""
         fid = self.frame_ids.get(frame)
         if fid is None:
             fid = self._frame_id(frame)
-        pin.framesForwardKinematics(self.model, self.data, np.asarray(q, dtype=float))
-        return self.data.oMf[fid].homogeneous.copy()
+        data = self.data
+        pin.framesForwardKinematics(self.model, data, np.asarray(q, dtype=float))
+        return data.oMf[fid].homogeneous.copy()
 
     def fk(self, q: Sequence[float]) -> np.ndarray:
         """World pose of the TCP."""
@@ -272,10 +284,10 @@ class RobotModel:
     def tcp_positions(self, qs: np.ndarray) -> np.ndarray:
         """TCP positions (N, 3) of N configurations."""
         fid = self.frame_ids["tcp"]
-        out = np.empty((len(qs), 3))
+        out, data = np.empty((len(qs), 3)), self.data
         for k, q in enumerate(qs):  # the joints' placements, then the one frame (not all)
-            pin.forwardKinematics(self.model, self.data, q)
-            out[k] = pin.updateFramePlacement(self.model, self.data, fid).translation
+            pin.forwardKinematics(self.model, data, q)
+            out[k] = pin.updateFramePlacement(self.model, data, fid).translation
         return out
 
     def __repr__(self) -> str:
