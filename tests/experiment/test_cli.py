@@ -29,6 +29,24 @@ def test_gaps_with_one_trial_writes_table3_beside_the_paper(hrcc_cli, tmp_path):
     assert (out / "table3.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_drywall_with_one_task_writes_table5_in_the_physics(hrcc_cli, tmp_path):
+    """Ground-truth tags, no errors (Table 5's defaults): the four panels let go on the frame
+    and held by its magnets, before-release and settled figures beside the paper's."""
+    out = tmp_path / "run"
+    done = hrcc_cli("experiment", "drywall", "--trials", "1", "--seed", 2, "--out", out,
+                    timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert "Table 5" in done.stdout and "4 of 4 panels released held" in done.stdout
+    table = json.loads((out / "table5.json").read_text())
+    assert table["tasks"] == 1 and table["released"] == 4 and table["held"] == 4
+    assert table["failures"] == {}
+    assert len(table["settled"]) == len(table["settled_std"]) == 6
+    assert table["paper"]["rmse"][0] == pytest.approx(8.347e-4)
+    rows = [line.split(",")[0] for line in (out / "table5.csv").read_text().splitlines()]
+    assert rows == ["measure", "rmse", "paper_rmse", "std", "paper_std", "settled_rmse",
+                    "settled_std"]
+
+
 @pytest.mark.parametrize("args, culprit", [
     (["--gaps", "10,x"], "--gaps"),
     (["--gaps", "0"], "--gaps"),
