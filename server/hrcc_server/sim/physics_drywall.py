@@ -7,9 +7,10 @@ What is simulated (docs/experiments.md):
 * **the frame**: each member of the As-Designed frame's mesh (plates, studs, the sill: the
   mesh's connected parts) as a fixed box, moved by the frame's drawn deviation;
 * **the magnets**: the design draws none, so a patch sits on each frame member where a panel's
-  back meets it (per panel: its two studs, the plate or sill below and above), flush with the
-  member's face. Each patch is a MuJoCo ``adhesion`` actuator of :data:`MAGNET_FORCE`, always
-  on (permanent magnets): it pulls only at a contact, so a panel let go short of the frame by
+  back meets it (per panel: its two studs, the plate or sill below and above), standing
+  :data:`MAGNET_PROUD` out of the member's face. Each patch is a MuJoCo ``adhesion`` actuator
+  of :data:`MAGNET_FORCE` per magnet along it (:func:`magnets_on`), always on (permanent
+  magnets): it pulls only at a contact, so a panel let go short of the frame by
   any gap is not held and falls — as the paper says of its panels (section 6: "cannot be firmly
   held onto the frame if a minor gap between magnets exists");
 * **the panels**: free boxes of gypsum board (:data:`PANEL_AREAL_MASS`), stacked on fixed
@@ -17,12 +18,15 @@ What is simulated (docs/experiments.md):
   handles touch the jaws only: the site stacks the panels flush, with no room for them);
 * **the gripper**: the block site's (``physics.PhysicsSite``), the squeezed handle held by its
   weld. Its jaws end at the TCP, which is the panel's centre, so they would reach into the
-  panel's board: jaw-panel contacts are excluded (a jaw touching a placed panel is not seen).
+  panel's board: by their contact bits the jaws and palm touch no panel (so a jaw grazing a
+  placed panel is not seen), only the world and the handle being grasped. The robot's links
+  are not in this world.
 
 Judged by contact before the release: the held panel touching the frame (or a placed panel)
 while the hold presses it on along the tool's axis harder than :data:`PRESS_FORCE` (what the
 rubber pads' friction holds), or the gripper touching a member, is a collision with the frame
-(meeting the frame is the plan: the panel's place is on its face); after each settling a placed
+(meeting the frame is the plan: the panel's place is on its face); reaching more than
+:data:`EDGE_DEPTH` into a placed panel is a collision with it; after each settling a placed
 panel that touches none of its magnets has dropped.
 """
 
