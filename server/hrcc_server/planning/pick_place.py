@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import math
 import time
+from bisect import bisect_right
 from dataclasses import dataclass, field, replace
 from typing import Any, Dict, Iterator, List, Optional, Sequence, Tuple
 
@@ -265,6 +266,17 @@ def motion_pieces(label: str) -> List[Tuple[str, float]]:
         except ValueError:
             return [(label, 0.0)]
     return pieces if all(start >= 0 for _, start in pieces) else [(label, 0.0)]
+
+
+def approved_pieces(approval: str) -> List[Tuple[str, float]]:
+    """``motion_pieces`` of the motion approved as ``approval``: the workflow sends the driver
+    ``<prompt id>:<label>``."""
+    return motion_pieces(approval.rsplit(":", 1)[-1])
+
+
+def piece_at(pieces: Sequence[Tuple[str, float]], seconds: float) -> int:
+    """Index of the piece (``motion_pieces``) the motion is in ``seconds`` after its start."""
+    return max(0, bisect_right([start for _, start in pieces], seconds) - 1)
 
 
 def motion_groups(segments: Sequence[str] = SEGMENTS) -> List[Tuple[str, ...]]:

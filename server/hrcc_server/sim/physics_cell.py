@@ -12,7 +12,6 @@ the execution returns ``aborted`` with the cause, like a controller's collision 
 
 from __future__ import annotations
 
-from bisect import bisect_right
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -22,7 +21,7 @@ from hrcc.frames import translation_matrix
 from hrcc.model import Component
 
 from ..drivers.results import ABORTED, ExecutionResult
-from ..planning.pick_place import motion_pieces
+from ..planning.pick_place import approved_pieces, piece_at
 from ..planning.robot import RobotModel
 from ..planning.timing import STREAM_PERIOD
 from .arm_chain import arm_chain
@@ -67,7 +66,7 @@ def phase_of(approval: str) -> str:
     """What the robot is doing in a motion approved as ``approval``: the plan segment's name
     the workflow appends (``<prompt id>:<segment>``); of a motion through several segments
     (``pick_place.Motion.label``), the first one's (the phase it starts in)."""
-    return motion_pieces(approval.rsplit(":", 1)[-1])[0][0]
+    return approved_pieces(approval)[0][0]
 
 
 class PhysicsRobot(KinematicRobot):
@@ -122,17 +121,16 @@ class _Phased(Sequence):
     ``pick_place.Motion.label``, the approval's last part)."""
 
     def __init__(self, points: np.ndarray, approval: str, physics: PhysicsSite) -> None:
-        pieces = motion_pieces(approval.rsplit(":", 1)[-1])
         self.points, self.physics = points, physics
-        self.names = [name for name, _ in pieces]
-        self.starts = [round(start / STREAM_PERIOD) for _, start in pieces]
+        self.pieces = approved_pieces(approval)
 
     def __len__(self) -> int:
         return len(self.points)
 
     def __getitem__(self, index):
-        if len(self.names) > 1:
-            self.physics.phase = self.names[bisect_right(self.starts, index % len(self)) - 1]
+        if len(self.pieces) > 1:
+            at = (index % len(self)) * STREAM_PERIOD + STREAM_PERIOD / 2  # rounding-safe
+            self.physics.phase = self.pieces[piece_at(self.pieces, at)][0]
         return self.points[index]
 
 

@@ -24,7 +24,6 @@ import logging
 import math
 import threading
 import time
-from bisect import bisect_right
 from collections import deque
 from collections.abc import Iterator
 from dataclasses import replace
@@ -38,7 +37,7 @@ from ..bridge import Bus
 from ..drivers.mapping import JointMapping
 from ..drivers.node import DriverNode
 from ..drivers.results import ABORTED, COMPLETED, PLANNING_JOINTS, ExecutionResult
-from ..planning.pick_place import motion_pieces
+from ..planning.pick_place import approved_pieces, piece_at
 from .errors import DrawnErrors
 from .physics import CYCLE, Failure, PhysicsSite
 from .physics_cell import PhysicsGripper, phase_of, stop_reason, stopped_by
@@ -148,16 +147,15 @@ class ServedPhysics:
     def _phase_until(self, cycle: int, count: int) -> int:
         """Set the physics' phase for controller cycle ``cycle``; how many of the next
         ``count`` cycles share it. A motion running several segments says when each starts
-        (its label: ``pick_place.motion_pieces``), counted from the motion's first cycle."""
+        (its label: ``pick_place.approved_pieces``), counted from the motion's first cycle."""
         if not self._moving or len(self._pieces) < 2:
             return count
         elapsed = (cycle - self._motion_first) * CYCLE
-        starts = [start for _, start in self._pieces]
-        current = max(0, bisect_right(starts, elapsed) - 1)
+        current = piece_at(self._pieces, elapsed)
         self.physics.phase = self._pieces[current][0]
-        if current + 1 == len(starts):
+        if current + 1 == len(self._pieces):
             return count
-        return max(1, min(count, math.ceil((starts[current + 1] - elapsed) / CYCLE)))
+        return max(1, min(count, math.ceil((self._pieces[current + 1][1] - elapsed) / CYCLE)))
 
     def _failed(self, failure: Failure, cycle: int) -> None:
         self.failures.append(failure)
@@ -208,7 +206,7 @@ class ServedPhysics:
     def execute(self, joint_trajectory_msg: dict[str, Any], approval: str) -> ExecutionResult:
         with self._lock:
             self.catch_up()
-            self._pieces = motion_pieces(approval.rsplit(":", 1)[-1])  # the motion's label
+            self._pieces = approved_pieces(approval)
             self.physics.phase = phase_of(approval)
             self._motion_first = self._seen  # the stream's cycles from here are the motion's
             self.drawn.new_motion()
