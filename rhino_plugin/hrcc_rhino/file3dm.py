@@ -2,8 +2,9 @@
 
 rhino3dm cannot mesh Breps or Extrusions itself: it can only return the render meshes Rhino
 cached in the file. A component whose geometry yields no mesh is reported by name and Id with
-the fix. Files are always written atomically (temporary file + rename), so a crash or a full
-disk never leaves a half-written model.
+the fix. Files are always written atomically (temporary file + rename, ``hrcc.files``), so a
+crash or a full disk never leaves a half-written model, and an updated model keeps its
+permissions.
 """
 
 import os
@@ -11,7 +12,6 @@ import select
 import shutil
 import signal
 import stat
-import tempfile
 import threading
 import uuid
 from typing import Dict, List, Optional, Tuple
@@ -19,6 +19,7 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 import rhino3dm
 from hrcc.errors import HrccError, UnreadableFileError
+from hrcc.files import temporary_beside
 from hrcc.model import BimModel, Component, MeshData
 from hrcc.schema import LAYER_SEPARATOR, role_of_layer
 
@@ -341,17 +342,16 @@ def write_3dm_atomic(f3dm: rhino3dm.File3dm, path: str, backup: bool = False) ->
     if is_read_only(path):
         raise HrccError(f"{path}: the file is read-only; nothing was written")
     try:
-        handle, temporary = tempfile.mkstemp(prefix=".hrcc-", suffix=".3dm.tmp", dir=folder)
+        temporary = temporary_beside(path, ".3dm.tmp")  # the model's permissions, not 0600
     except OSError as exc:
         raise HrccError(f"{path}: cannot write in {folder} ({exc.strerror})") from None
-    os.close(handle)
     try:
         if not f3dm.Write(temporary, 0):
             raise HrccError(f"{path}: rhino3dm failed to write the model; nothing was changed")
         with open(temporary, "rb") as written:
             os.fsync(written.fileno())
         if backup and os.path.exists(path):
-            _backup(path, folder)
+            _backup(path)
         os.replace(temporary, path)
         _sync_folder(folder)  # the rename itself survives a power cut
     except OSError as exc:
@@ -361,11 +361,10 @@ def write_3dm_atomic(f3dm: rhino3dm.File3dm, path: str, backup: bool = False) ->
             os.unlink(temporary)
 
 
-def _backup(path: str, folder: str) -> None:
+def _backup(path: str) -> None:
     """``path + '.bak'``, itself written atomically: a crash mid-copy leaves the old backup
     (or none), never a truncated one."""
-    handle, copy = tempfile.mkstemp(prefix=".hrcc-", suffix=".bak.tmp", dir=folder)
-    os.close(handle)
+    copy = temporary_beside(path + ".bak", ".bak.tmp")
     try:
         shutil.copy2(path, copy)
         with open(copy, "rb") as written:

@@ -172,3 +172,21 @@ def test_a_read_only_file_is_never_overwritten_even_by_root(tmp_path):
     with pytest.raises(HrccError, match="read-only; nothing was written"):
         write_3dm_atomic(rhino3dm.File3dm(), str(target))
     assert target.read_bytes() == b"original"
+
+
+def test_an_updated_model_keeps_its_permissions_and_a_new_one_gets_a_plain_files(tmp_path):
+    """A model shared in a project folder (group-writable) stays so after an in-place update,
+    and a new file gets what a plain write gives (0666 less the umask), not a temporary
+    file's owner-only 0600."""
+    model, path = _write_example(tmp_path)
+    os.chmod(path, 0o664)
+    file3dm.write_3dm_atomic(file3dm.file_from_model(model), path, backup=True)
+    assert os.stat(path).st_mode & 0o777 == 0o664
+    assert os.stat(path + ".bak").st_mode & 0o777 == 0o664
+    umask = os.umask(0o022)
+    try:
+        fresh = str(tmp_path / "fresh.3dm")
+        file3dm.write_3dm_atomic(file3dm.file_from_model(model), fresh)
+    finally:
+        os.umask(umask)
+    assert os.stat(fresh).st_mode & 0o777 == 0o644

@@ -1,6 +1,7 @@
 """``hrcc experiment`` as a user runs it, in a subprocess."""
 
 import json
+import os
 
 import pytest
 from hrcc.errors import HrccError
@@ -27,6 +28,10 @@ def test_gaps_with_one_trial_writes_table3_beside_the_paper(hrcc_cli, tmp_path):
     assert table["settings"]["conflicts"] == "all"
     assert (out / "table3.csv").read_text().startswith("gap_mm,trials,successes")
     assert (out / "table3.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    umask = os.umask(0)
+    os.umask(umask)
+    modes = {f.name: f.stat().st_mode & 0o777 for f in out.iterdir()}
+    assert modes == dict.fromkeys(modes, 0o666 & ~umask), modes  # as a plain write, not 0600
 
 
 def test_drywall_with_one_task_writes_table5_in_the_physics(hrcc_cli, tmp_path):

@@ -9,13 +9,13 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from hrcc import files
+from hrcc.files import write_text_atomic
 
 from ..sim.physics import CAUSES
 from .trials import DrywallResult, TrialResult
@@ -99,10 +99,7 @@ def _rms(values: Sequence[float]) -> float | None:
 
 def write_atomic(path: Path, text: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(handle, "w") as out:
-        out.write(text)
-    os.replace(temporary, path)
+    write_text_atomic(str(path), text)
 
 
 def write_table3(table: dict[str, Any], out: Path) -> list[Path]:
@@ -148,10 +145,8 @@ def _figure():
 
 
 def _save(figure, path: Path) -> None:
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
-    os.close(handle)
-    figure.savefig(temporary, dpi=110)
-    os.replace(temporary, path)
+    files.write_atomic(str(path), lambda temporary: figure.savefig(temporary, dpi=110,
+                                                                   format="png"), ".png")
 
 
 def _plot_table3(table: dict[str, Any], path: Path) -> None:
