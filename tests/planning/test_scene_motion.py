@@ -209,8 +209,7 @@ def test_a_state_entered_again_is_found_compiled_and_answers_as_a_fresh_scene(ro
     for link in robot.link_of_geometry:
         scene.allow_collision("crate", link)
     allowed = scene.snapshot()
-    # (move_object would move the crate of the snapshots too: they share their objects)
-    scene.add_object("crate", *_box(tcp - (0.02, 1, 1), tcp + (0.02, 1, 1)), _shift(0, 0, 5))
+    scene.move_object("crate", _shift(0, 0, 5))  # moves it in the scene, not in the snapshots
     moved = scene.snapshot()
     rng = np.random.default_rng(4)
     qs = np.vstack([q, rng.uniform(robot.limits.lower, robot.limits.upper, (63, robot.nq))])

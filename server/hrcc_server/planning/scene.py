@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Dict, FrozenSet, Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
@@ -204,7 +204,8 @@ class PlanningScene:
     def move_object(self, name: str, pose) -> None:
         if name not in self.objects:
             raise SceneError(f"no scene object named {name!r}")
-        self.objects[name].pose = _pose(pose, name)
+        # a new object, not the old one moved: snapshots (and compiled states) keep theirs
+        self.objects[name] = replace(self.objects[name], pose=_pose(pose, name))
         self._dirty = True
 
     def attach(self, name: str, q: Sequence[float]) -> None:
