@@ -22,8 +22,6 @@ from hrcc.frames import translation_matrix
 
 from ..perception.fusion import FusionSettings, ScanResult, fuse
 from ..perception.scan import Scanner
-from ..perception.sources import SyntheticImageSource
-from ..perception.synthetic import SyntheticCamera
 from ..planning.pick_place import PickPlaceOptions
 from ..planning.robot import RobotModel
 from ..planning.timing import TimingOptions
@@ -180,15 +178,10 @@ def _scanner(robot: RobotModel, site: SimulatedSite, drawn: DrawnErrors, driver:
              views_for: Callable[[ScanSetup], list[np.ndarray]]):
     if settings.perception == "truth":
         return truth_scanner(site)
-    cell = SimCell(site, robot)
+    cell = SimCell(site, robot, drawn=drawn)
     model = drawn.model
-    camera = SyntheticCamera(drawn.true_camera(cell.camera), site.marker_poses(),
-                             noise=model.image_noise, blur=model.image_blur_px)
     setup = cell.scan_setup()
-    source = SyntheticImageSource.mounted(
-        camera, lambda q: drawn.moved(robot.frame_pose(drawn.true_q(q), "flange")),
-        setup.flange_T_camera @ drawn.mount_error, driver.current_q,
-        np.random.default_rng([settings.seed, 16]))
+    source = cell.synthetic_source(driver.current_q, [settings.seed, 16])
     # The hand-eye error is a turn of the camera about itself (sim.errors): a tag d m away
     # moves by its angle x d, so the fusion's floor follows each view's own distance.
     fusion = FusionSettings(systematic_position_std=known_systematic_std(model),

@@ -50,7 +50,7 @@ class SimCell:
                          look_at=stacks)
 
     def synthetic_source(self, joint_positions: Callable[[], Sequence[float]],
-                         seed: int = 0) -> SyntheticImageSource:
+                         seed: int | Sequence[int] = 0) -> SyntheticImageSource:
         drawn, mount = self.drawn, nominal_mount(self.robot)
         if drawn is None:
             camera = SyntheticCamera(self.camera, self.site.marker_poses())
