@@ -67,12 +67,6 @@ class Obstacle:
     deviation: np.ndarray  # (3,) m
     position_covariance: np.ndarray | None = None  # 3x3 m^2 of its detected pose, if known
 
-    def sigma_along(self, direction: np.ndarray) -> float | None:
-        """1-sigma of its detected position along a unit ``direction`` (m), None: unknown."""
-        if self.position_covariance is None:
-            return None
-        return math.sqrt(max(0.0, float(direction @ self.position_covariance @ direction)))
-
     def significant_deviation(self, sigmas: float = UNCERTAINTY_SIGMAS) -> np.ndarray:
         """The deviation without its components that perception cannot tell from zero
         (within ``sigmas`` of its uncertainty on that world axis): a stud seen 3 mm low
@@ -199,8 +193,11 @@ def suggest(
     parent_as_built: np.ndarray | None = None,
     obstacles: Sequence[Obstacle] = (),
     tolerance: float = DEFAULT_TOLERANCE,
+    held_covariance: np.ndarray | None = None,
 ) -> Suggestion:
-    """Parent deviation first (the Target follows its parent), then nearby-object offsets."""
+    """Parent deviation first (the Target follows its parent), then nearby-object offsets.
+    ``held_covariance``: 3x3 m^2 of where the item will sit in the jaws (its stack's detected
+    pose: the grasp takes it where perception put it), counted in the uncertainty check."""
     suggestion = Suggestion(target, np.asarray(design_frame, float).copy(),
                             np.asarray(design_frame, float))
     if parent and parent_design is not None and parent_as_built is not None:
@@ -241,27 +238,32 @@ def suggest(
     relevant = [o for o in obstacles if np.linalg.norm(o.deviation) > tolerance]
     if relevant:
         suggestion.clearance = min(mesh_distance(placed, o.mesh) for o in relevant)
-    _check_uncertainty(suggestion, placed, obstacles, wanted)
+    _check_uncertainty(suggestion, placed, obstacles, wanted, held_covariance)
     return suggestion
 
 
 def _check_uncertainty(suggestion: Suggestion, placed: MeshData, obstacles: Sequence[Obstacle],
-                       wanted: dict[str, float]) -> None:
-    """Say so when an obstacle's 3-sigma along the gap exceeds the gap the Target keeps to it:
-    the suggestion then rests on luck. Along the gap: the way a deviated obstacle pushed the
-    Target; for one where the design put it, its least certain direction."""
+                       wanted: dict[str, float], held: np.ndarray | None = None) -> None:
+    """Say so when the 3-sigma of the gap the Target keeps to an obstacle exceeds that gap:
+    the suggestion then rests on luck. The gap is as uncertain as the obstacle's detected pose
+    and the item's in the jaws (``held``) together. Along the gap: the way a deviated obstacle
+    pushed the Target; for one where the design put it, the least certain direction."""
     for obstacle in obstacles:
         gap = mesh_distance(placed, obstacle.mesh)
         if obstacle.position_covariance is None or gap > 0.05:  # far objects do not matter
             continue
+        covariance = obstacle.position_covariance + (0.0 if held is None else held)
         if obstacle.name in wanted:
-            sigma = obstacle.sigma_along(_direction(placed, obstacle))
+            direction = _direction(placed, obstacle)
+            sigma = math.sqrt(max(0.0, float(direction @ covariance @ direction)))
         else:
-            sigma = math.sqrt(max(0.0, float(np.linalg.eigvalsh(obstacle.position_covariance)[-1])))
+            sigma = math.sqrt(max(0.0, float(np.linalg.eigvalsh(covariance)[-1])))
         if UNCERTAINTY_SIGMAS * sigma > max(gap, wanted.get(obstacle.name, gap)):
             suggestion.uncertain.append(obstacle.name)
+            what = f"'{obstacle.name}' is" if held is None else \
+                f"'{obstacle.name}' and the item in the jaws are"
             suggestion.reasons.append(
-                f"'{obstacle.name}' is known to {UNCERTAINTY_SIGMAS:.0f}σ = "
+                f"{what} known to {UNCERTAINTY_SIGMAS:.0f}σ = "
                 f"{UNCERTAINTY_SIGMAS * sigma * 1000:.1f} mm along the gap, more than the "
                 f"{gap * 1000:.1f} mm gap: take more views, or check the gap by hand")
 

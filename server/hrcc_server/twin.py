@@ -100,13 +100,14 @@ class Twin:
                        "frame": frame_data_from_matrix(frame), "uncertainty": uncertainty})
 
     def stack_seen(self, item_type: str, world_T_bottom: np.ndarray, quantity: int,
-                   pitch: float) -> None:
+                   pitch: float, uncertainty: Any = None) -> None:
+        """Perception found a stack (``uncertainty``: its fused pose's, fusion.Uncertainty)."""
         item_mesh = self._item_mesh(item_type, self.model)
         if item_mesh is not None:  # a stack piles along its z: upright on whatever it is on
             world_T_bottom = self._resting(np.asarray(world_T_bottom, float),
                                            item_mesh.vertices, np.eye(3))
         self.stacks[item_type] = MaterialStack(item_type, world_T_bottom, quantity, pitch,
-                                               item_mesh=item_mesh)
+                                               uncertainty, item_mesh=item_mesh)
         self._changed({"event": TwinEvent.STACK, "type": item_type, "quantity": int(quantity),
                        "bottom": frame_data_from_matrix(world_T_bottom), "pitch": pitch})
 
@@ -172,6 +173,13 @@ class Twin:
         if pose is None:
             return component.mesh
         return component.mesh.transformed(pose @ invert(pose_indicator(component)))
+
+    def held_covariance(self, target: Component) -> np.ndarray | None:
+        """3x3 m^2 of where ``target`` will sit in the jaws: its stack's detected position (the
+        grasp takes the item where perception put the stack); None when not perceived."""
+        stack = self.stacks.get(target.type or "")
+        covariance = getattr(getattr(stack, "uncertainty", None), "position_covariance", None)
+        return None if covariance is None else np.asarray(covariance, float)
 
     def obstacles_for(self, target: Component) -> list[Obstacle]:
         """As-built objects near which ``target`` must keep its designed clearance."""

@@ -154,3 +154,24 @@ def test_a_conflict_no_offset_can_clear_is_said_not_papered_over():
     assert suggestion.unresolved == ["wall"]
     np.testing.assert_array_equal(suggestion.offset, np.zeros(3))
     assert "no offset up to 500 mm" in suggestion.reason
+
+
+def test_the_gap_is_as_uncertain_as_the_obstacle_and_the_item_in_the_jaws_together():
+    """The stud pushed the block to its designed 10 mm gap. Known to 2 mm (1 sigma) per axis,
+    the stud alone leaves 3 sigma = 6 mm of the gap; a block whose stack was seen to 3 mm sits
+    that uncertainly in the jaws, and the two together (10.8 mm) no longer fit the gap."""
+    block = blocks_model().get("block-1")
+    stud = _stud_obstacle(0.1)
+    stud.position_covariance = np.eye(3) * 0.002**2
+    alone = suggest("block-1", block.grip_frame, block.mesh, obstacles=[stud])
+    assert alone.conflicts == ["stud"] and alone.uncertain == []
+    held = np.eye(3) * 0.003**2
+    both = suggest("block-1", block.grip_frame, block.mesh, obstacles=[stud],
+                   held_covariance=held)
+    np.testing.assert_allclose(both.offset, alone.offset)  # the pose is the same: a warning
+    assert both.uncertain == ["stud"]
+    assert "'stud' and the item in the jaws are known to 3σ = 10.8 mm along the gap" in \
+        " ".join(both.reasons)
+    fits = suggest("block-1", block.grip_frame, block.mesh, obstacles=[stud],
+                   held_covariance=np.eye(3) * 0.001**2)  # together 2.2 mm: 6.7 mm fits
+    assert fits.uncertain == []

@@ -311,7 +311,8 @@ class Workflow:
             bottom = stack.world_T_bottom
             if self.settings.level_stacks:
                 bottom = level(bottom)
-            self.twin.stack_seen(stack.type, bottom, stack.quantity, stack.pitch)
+            self.twin.stack_seen(stack.type, bottom, stack.quantity, stack.pitch,
+                                 stack.uncertainty)
             stacks.append({"type": stack.type, "bottom": bottom.tolist(),
                            "quantity": stack.quantity, "pitch": stack.pitch})
         data = {
@@ -370,7 +371,8 @@ class Workflow:
                 target.id, target.grip_frame, target.mesh, parent=target.parent,
                 parent_design=None if parent is None else parent[0],
                 parent_as_built=None if parent is None else parent[1],
-                obstacles=self.twin.obstacles_for(target), tolerance=self.settings.tolerance)
+                obstacles=self.twin.obstacles_for(target), tolerance=self.settings.tolerance,
+                held_covariance=self.twin.held_covariance(target))
         self._log(EventKind.SUGGESTION, suggestion.to_msg(), target.id)
         return suggestion
 
