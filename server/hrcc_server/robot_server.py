@@ -3,8 +3,8 @@
 ``build_server(options)`` is what ``hrcc serve`` runs as a daemon and what ``hrcc demo`` embeds.
 By default the robot is the simulated cell (``--sim drywall|blocks``): a simulated site, the
 synthetic camera and the real RSI driver against the simulated KUKA controller; with
-``physics`` the block site is the MuJoCo physics following the controller
-(``sim.served_physics``). A real robot is ``[driver] controller = "rsi"`` in the config and no
+``physics`` the site (blocks or drywall) is the MuJoCo physics following the controller, its
+flange's F/T sensor wired to the controller's datagrams (``sim.served_physics``). A real robot is ``[driver] controller = "rsi"`` in the config and no
 ``--sim``: nothing else changes.
 """
 
@@ -23,6 +23,7 @@ from .bridge import BridgeConfig
 from .bridge.config import check_inline_secret
 from .config import load_config
 from .drivers.node import DriverNode, DriverNodeConfig
+from .drivers.sim import SensorWire
 from .health import HealthNode, bridge_part, camera_part, driver_part, task_of, workflow_part
 from .journal import MAX_BYTES as JOURNAL_MAX_BYTES
 from .journal import Journal
@@ -43,6 +44,7 @@ from .workflow.engine import ROBOT_SNAPSHOT, SITE_SNAPSHOT, Workflow, WorkflowSe
 from .workflow.node import WorkflowNode
 from .workflow.scanning import PerceptionConfig
 
+PHYSICS_SCENARIOS = ("blocks", "drywall")  # the sites served in MuJoCo (--physics)
 HOME_RAIL = 2.25  # m: the middle of the linear unit, where both case studies start
 
 CONFIG_SECTIONS = {"bridge": BridgeConfig, "driver": DriverNodeConfig,
@@ -73,7 +75,7 @@ class ServerOptions:
     mesh_port: int | None = None  # compas_fab's HTTP file server (hrcc serve: 9190); None: off
     settings: WorkflowSettings = field(default_factory=WorkflowSettings)
     config_dir: Path | None = None  # files named in the config are relative to it
-    physics: bool = False  # the block site in MuJoCo, following the simulated controller
+    physics: bool = False  # the site in MuJoCo, following the simulated controller
     errors: str = "none"  # with physics: the error model, default|none|FILE.toml
     error_model: ErrorModel = field(init=False, repr=False)  # read from ``errors``
 
@@ -81,11 +83,9 @@ class ServerOptions:
         if self.scenario is not None and self.scenario not in SCENARIOS:
             raise HrccError(f"unknown scenario {self.scenario!r}; choose one of "
                             f"{', '.join(SCENARIOS)}", 2)
-        if self.physics and self.scenario != "blocks":
-            raise HrccError(f"--physics needs --sim blocks, not --sim "
-                            f"{self.scenario or 'none'}: only the block site is served in "
-                            "the physics (the drywall physics runs in hrcc experiment drywall)",
-                            2)
+        if self.physics and self.scenario not in PHYSICS_SCENARIOS:
+            raise HrccError(f"--physics needs --sim blocks or --sim drywall, not --sim "
+                            f"{self.scenario or 'none'}: a real cell has its own physics", 2)
         if self.errors != "none" and not self.physics:
             raise HrccError(f"--errors {self.errors} draws the physics site's errors: it "
                             "needs --physics", 2)
@@ -124,11 +124,12 @@ def build_server(options: ServerOptions) -> RobotServer:
         site.tag_errors = {i: drawn.tag_error(i) for i, _, _ in site.marker_poses()}
     app = ServerApp(options.config)
     driver = DriverNode(options.config["driver"],
-                        home_q=[float(v) for v in _start_pose(robot, site, journal)])
+                        home_q=[float(v) for v in _start_pose(robot, site, journal)],
+                        sensor_wire=SensorWire() if options.physics else None)
     timing = TimingOptions(speed_override=options.speed_override,
                            tcp_speed_cap=options.tcp_speed_cap)
     planner = CellPlanner(robot, PickPlaceOptions(timing=timing))
-    world = _physics(site, robot, drawn, driver) if options.physics else None
+    world = _physics(site, robot, drawn, driver, options.seed) if options.physics else None
     scanning = _scanning(options, robot, site, app, driver, planner,
                          None if options.errors == "none" else drawn) if options.scan else None
 
@@ -172,13 +173,21 @@ def build_server(options: ServerOptions) -> RobotServer:
 
 
 def _physics(site: SimulatedSite | None, robot: RobotModel, drawn: DrawnErrors,
-             driver: DriverNode) -> Any:
-    """The block site in MuJoCo, fed by the simulated controller (mujoco loads only here)."""
+             driver: DriverNode, seed: int) -> Any:
+    """The site in MuJoCo, fed by the simulated controller (mujoco loads only here)."""
     from .sim.physics_cell import physics_site
+    from .sim.physics_drywall import drywall_physics
     from .sim.served_physics import ServedPhysics
 
-    assert site is not None  # ServerOptions allows physics with the block site only
-    return ServedPhysics(site, physics_site(site, robot, drawn), drawn, driver)
+    assert site is not None  # ServerOptions allows physics with the simulated sites only
+    if site.scenario == "drywall":
+        if site.placed:
+            raise HrccError("the drywall physics cannot resume a journal with placed panels "
+                            "(it has no restart yet): start without --journal's old task", 2)
+        physics = drywall_physics(site, robot, drawn)
+    else:
+        physics = physics_site(site, robot, drawn)
+    return ServedPhysics(site, physics, drawn, driver, seed=seed)
 
 
 def _gripper(site: SimulatedSite | None, world: Any) -> Any:

@@ -242,7 +242,8 @@ class IsolatedRsiDriver:
         priority = self.config.realtime_priority
         self._child = ChildObject(
             _make_rsi_driver, (self.config,), name="hrcc-rsi",
-            blocking=("execute", "wait_for_controller"), on_message=self._message,
+            blocking=("execute", "guarded_place", "wait_for_controller"),
+            on_message=self._message,
             priority=max(1, priority - 1) if priority else None,  # just below the RSI thread
         )
         self._address: Optional[Tuple[str, int]] = None
@@ -296,6 +297,13 @@ class IsolatedRsiDriver:
     def execute(self, trajectory: Any, approval: str,
                 timeout: Optional[float] = None) -> ExecutionResult:
         return self._child.call("execute", trajectory, approval, timeout)
+
+    def guarded_place(self, guard: Any, approval: str, timeout: Optional[float] = None) -> Any:
+        """``RsiDriver.guarded_place`` there: the guard crosses as its ``GuardSpec``."""
+        from .rsi import GuardSpec
+
+        spec = guard if isinstance(guard, GuardSpec) else GuardSpec.of(guard)
+        return self._child.call("guarded_place", spec, approval, timeout)
 
     def safety_stop(self, reason: str = "safety signal") -> None:
         self._child.call("safety_stop", reason, timeout=CALL_TIMEOUT_S)

@@ -24,9 +24,11 @@ from __future__ import annotations
 import asyncio
 import math
 import time
+from dataclasses import dataclass
 from typing import (
     Annotated,
     Any,
+    Callable,
     Literal,
     Mapping,
     Optional,
@@ -52,11 +54,28 @@ from .config import (
     kr120_r2700_axes,
     merge_axes,
 )
+from .guarded import FAULTED, SEATED, GuardedPlace, GuardResult
 from .isolated import IsolatedRsiDriver, IsolatedSimulator
 from .mapping import JointMapping
 from .results import PLANNING_JOINTS, ExecutionResult
 from .rsi import RsiDriver
-from .sim import SimulatedKukaController
+from .sim import SensorWire, SimulatedKukaController
+
+
+@dataclass(frozen=True)
+class GuardView:
+    """A guarded place as the RSI driver reported it (its "guard" event): what a caller's
+    ``on_cycle`` reads of the guard running in the driver's process."""
+
+    cycles: int
+    state: str
+    gap_m: float
+    press: float
+
+    @property
+    def done(self) -> bool:
+        return self.state in (SEATED, FAULTED)
+
 
 JOINT_STATES_TOPIC = "/joint_states"
 SAFETY_TOPIC = "/hrcc/safety"
@@ -210,8 +229,13 @@ class DriverNode:
         *,
         home_q: Optional[Sequence[float]] = None,
         on_event: Optional[EventSink] = None,
+        sensor_wire: Optional[SensorWire] = None,
     ) -> None:
+        """``sensor_wire``: the F/T sensor wired to the simulated controller (the served
+        physics puts its wrench there); None: the controller has no sensor."""
         self.config = _node_config(config)
+        self.sensor_wire = sensor_wire
+        self._guard_sink: Optional[Callable[[GuardView, Any], None]] = None
         self.driver_config = self.config.driver_config()
         home = home_q if home_q is not None else self.config.home
         self.home_q = np.array(_floats(DEFAULT_HOME_Q if home is None else home, "home",
@@ -236,7 +260,18 @@ class DriverNode:
                              on_event=self._on_event)
         driver_class = IsolatedRsiDriver if self.config.isolate else RsiDriver
         return driver_class(self.driver_config, publish_joint_state=self._publish_joint_state,
-                            on_event=self._on_event)
+                            on_event=self._event)
+
+    def _event(self, event: dict) -> None:
+        """The driver's events: a guarded place's go to its ``on_cycle``, all to on_event."""
+        sink = self._guard_sink
+        if sink is not None and event.get("event") == "guard":
+            view = GuardView(int(event["cycles"]), str(event["state"]), float(event["gap_m"]),
+                             float(event["press_n"]))
+            if event.get("wrench") is not None:
+                sink(view, event["wrench"])
+        if self._on_event is not None:
+            self._on_event(event)
 
     # -- the node's life on the bus ---------------------------------------------------------
 
@@ -287,6 +322,7 @@ class DriverNode:
             axes=[a.kuka_name for a in axes],
             correction_limits={a.kuka_name: (a.correction_min, a.correction_max) for a in axes},
             sentype=self.driver_config.sentype,
+            sensor_wire=self.sensor_wire.memory if self.sensor_wire is not None else None,
         )
         if not self.config.isolate:
             return SimulatedKukaController(**options)
@@ -350,6 +386,20 @@ class DriverNode:
 
     def execute(self, joint_trajectory_msg: dict, approval: str) -> ExecutionResult:
         return self.driver.execute(joint_trajectory_msg, approval)
+
+    def guarded_place(self, guard: GuardedPlace, approval: str,
+                      on_cycle: Optional[Callable[[GuardView, Any], None]] = None
+                      ) -> GuardResult:
+        """Run ``guard`` in the RSI loop (``RsiDriver.guarded_place``); ``on_cycle`` sees
+        its state and wrench every few cycles (the published wrench)."""
+        if not isinstance(self.driver, (RsiDriver, IsolatedRsiDriver)):
+            raise HrccError("a guarded place needs the RSI driver's force/torque path, not "
+                            "{}".format(type(self.driver).__name__))
+        self._guard_sink = on_cycle
+        try:
+            return self.driver.guarded_place(guard, approval)
+        finally:
+            self._guard_sink = None
 
     def safety_stop(self, reason: str = "safety stop") -> None:
         self.driver.safety_stop(reason)

@@ -14,6 +14,12 @@ and (looping) ``RSI_ON`` again, so datagrams that come after a silence of
 Time. The path is sampled on the controller's cycle count (one step per datagram), never on
 the PC clock, so a late reply cannot make the robot skip ahead.
 
+Guarded moves. :meth:`RsiDriver.guarded_place` runs a ``drivers.guarded.GuardedPlace`` in
+the RSI thread: one ``step`` per datagram on that datagram's ``<FT>`` wrench, its joint command
+the cycle's correction (within the axes' ranges, correction limits and speeds, else it stops
+with ``guard_limit``). A force loop that waited on the workflow (a ~120 ms round trip) would
+press on for 30 cycles before it heard of a contact; here the next reply already answers it.
+
 Threads. One thread owns the socket and all session/motion state; callers talk to it through
 a command queue it drains between datagrams. It runs SCHED_FIFO (where allowed) and allocates
 little; joint states and events leave it through a snapshot read by a publisher thread.
@@ -28,9 +34,10 @@ import sys
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, field
-from typing import Any, Callable, Deque, List, Optional, Tuple
+from dataclasses import dataclass, field, replace
+from typing import Any, Callable, Deque, List, Optional, Tuple, Union
 
+import numpy as np
 from hrcc.errors import HrccError
 
 from .common import (
@@ -45,6 +52,7 @@ from .common import (
     refused_result,
 )
 from .config import DriverConfig
+from .guarded import FAULTED, GuardedPlace, GuardLimits, GuardResult
 from .mapping import JointMapping
 from .motion import PathFollower
 from .realtime import (
@@ -53,7 +61,7 @@ from .realtime import (
     enable_receive_timestamps,
     make_current_thread_realtime,
 )
-from .results import ABORTED, COMM_LOST, COMPLETED, REFUSED, ExecutionResult
+from .results import ABORTED, COMM_LOST, COMPLETED, PLANNING_JOINTS, REFUSED, ExecutionResult
 from .rsi_protocol import MalformedDatagram, RobParser, SenTemplate
 from .safety import check_trajectory
 
@@ -61,6 +69,26 @@ LOG = logging.getLogger("hrcc.drivers")
 
 POLL_S = 0.02  # how often the RSI thread looks at the clock when no datagram comes
 LATENCY_WINDOW = 1 << 16  # reply latencies kept for statistics (a ring)
+GUARD_EVENT_EVERY = 10  # cycles between a guarded place's "guard" events (25 Hz at 4 ms)
+GUARD_LIMIT = "guard_limit"  # a guard's command beyond an axis' range, correction or speed
+
+
+@dataclass(frozen=True)
+class GuardSpec:
+    """A guarded place as it crosses into the driver's process: what its ``GuardedPlace`` is
+    built of there (the robot model is loaded on that side)."""
+
+    q_start: Tuple[float, ...]  # planning order
+    direction: Tuple[float, ...]
+    standoff_m: float
+    limits: GuardLimits
+    cycle_s: float
+
+    @classmethod
+    def of(cls, guard: GuardedPlace) -> "GuardSpec":
+        return cls(tuple(float(v) for v in guard.q_start),
+                   tuple(float(v) for v in guard.direction), float(guard.standoff_m),
+                   guard.limits, float(guard.cycle_s))
 
 
 @dataclass
@@ -77,6 +105,9 @@ class _Motion:
     aborting: bool = False
     abort_reason: str = "the driver was stopped; the robot stopped on its path"
     abort_kind: Optional[str] = None
+    guard: Optional[GuardedPlace] = None  # a guarded place (no follower)
+    guard_result: Optional[GuardResult] = None
+    last_command: Optional[np.ndarray] = None  # the guard's last joint command (KUKA units)
 
 
 class RsiDriver(DriverBase):
@@ -136,6 +167,8 @@ class RsiDriver(DriverBase):
         # The controller's F/T sensor (<FT> of the latest <Rob>; None: none configured): the
         # one place the robot side reads force from (drivers.guarded).
         self.wrench: Optional[List[float]] = None
+        self._kinematics: Any = None  # the robot model a guard sent as a GuardSpec solves on
+        self._to_config = [PLANNING_JOINTS.index(n) for n in self.config.joint_names]
 
     # -- lifecycle -------------------------------------------------------------------------
 
@@ -273,6 +306,63 @@ class RsiDriver(DriverBase):
         assert motion.result is not None
         return motion.result
 
+    def guarded_place(self, guard: Union[GuardedPlace, GuardSpec], approval: str,
+                      timeout: Optional[float] = None) -> GuardResult:
+        """Run a guarded place from where the robot stands, one ``guard.step`` per datagram on
+        its ``<FT>``; block until it is seated or stopped. Every fault (the guard's own, a
+        command beyond the limits, a safety stop, an abort, lost communication) holds the robot
+        where it is and ends the RSI session; the result names it (``fault``)."""
+        if self._sock is None:
+            raise HrccError("start the RSI driver before a guarded place")
+        if not self._executing.acquire(blocking=False):
+            return _guard_refused("busy", "another trajectory is still executing")
+        try:
+            return self._guarded(guard, approval, timeout)
+        finally:
+            self._executing.release()
+
+    def _guarded(self, guard: Union[GuardedPlace, GuardSpec], approval: str,
+                 timeout: Optional[float]) -> GuardResult:
+        refusal = self._approvals.spend(approval)
+        if refusal:
+            return _guard_refused("approval", refusal)
+        if self._safety_latched:
+            return _guard_refused("safety_stop", "the safety stop is active: call resume() "
+                                  "once the cell is clear")
+        if isinstance(guard, GuardSpec):
+            guard = self._guard_of(guard)
+        self._fault = None
+        wait = self.config.connect_timeout_s if timeout is None else timeout
+        if not self._session_live.wait(wait):
+            return _guard_refused("no_session", "the controller did not start an RSI session "
+                                  "within {:.1f} s".format(wait))
+        session, actual = self._session, self._snapshot
+        if self._reference is None or actual is None:
+            return _guard_refused("no_session", "the controller's RSI session ended")
+        start = self.mapping.to_kuka(np.asarray(guard.q_start, float)[self._to_config])
+        for axis, want, have in zip(self.config.axes, start, actual[0]):
+            if abs(want - have) > self.config.start_tolerance(axis):
+                return _guard_refused("start_mismatch", "the guarded place starts at {} = {:.4f}"
+                                      " {} but the robot is at {:.4f}".format(
+                                          axis.kuka_name, want, axis.unit, have))
+        motion = _Motion(follower=None, session=session,  # type: ignore[arg-type]
+                         settle_left=self.config.settle_cycles, guard=guard,
+                         last_command=np.asarray(actual[0], float))
+        self._commands.append(lambda: self._begin_motion(motion))
+        while not motion.done.wait(0.1):
+            if self._thread is None or not self._thread.is_alive():
+                raise HrccError("the RSI thread died; see the log")
+        assert motion.guard_result is not None
+        return motion.guard_result
+
+    def _guard_of(self, spec: GuardSpec) -> GuardedPlace:
+        if self._kinematics is None:  # loaded once, outside the RSI thread
+            from ..planning.robot import RobotModel
+
+            self._kinematics = RobotModel.load()
+        return GuardedPlace(self._kinematics, np.array(spec.q_start), np.array(spec.direction),
+                            spec.standoff_m, spec.limits, spec.cycle_s)
+
     def safety_stop(self, reason: str = "safety signal") -> None:
         """Decelerate along the path to a standstill within the axes' limits, and hold.
 
@@ -327,11 +417,15 @@ class RsiDriver(DriverBase):
         self._motion = motion
 
     def _stop_motion(self) -> None:
-        if self._motion is not None:
-            self._motion.follower.stop()
+        motion = self._motion
+        if motion is not None and motion.guard is not None:  # a guard holds and ends, stopped
+            self._abort_motion("safety stop: the guarded place was stopped where it stood",
+                               "safety_stop")
+        elif motion is not None:
+            motion.follower.stop()
 
     def _resume_motion(self) -> None:
-        if self._motion is not None:
+        if self._motion is not None and self._motion.guard is None:
             self._motion.follower.resume()
 
     def _abort_motion(self, reason: str = "", kind: Optional[str] = None) -> None:
@@ -339,7 +433,8 @@ class RsiDriver(DriverBase):
         if motion is not None and not motion.aborting:
             motion.aborting = True
             motion.abort_reason, motion.abort_kind = reason or motion.abort_reason, kind
-            motion.follower.stop()
+            if motion.guard is None:
+                motion.follower.stop()
 
     # -- the RSI thread ----------------------------------------------------------------------
 
@@ -466,7 +561,7 @@ class RsiDriver(DriverBase):
         if delay is not None and self._delay_seen is not None and delay > self._delay_seen:
             missed = delay - self._delay_seen
             self._publisher.events.append({"event": "late_packets", "delay": delay, "new": missed})
-            if motion is not None and motion.result is None:
+            if motion is not None and motion.result is None and motion.guard is None:
                 motion.follower.rewind(missed)  # those corrections never moved the robot
         if delay is not None:
             self._delay_seen = delay
@@ -478,6 +573,8 @@ class RsiDriver(DriverBase):
         return self._motion_step(motion, actual)
 
     def _motion_step(self, motion: _Motion, actual: List[float]) -> Tuple[int, List[float]]:
+        if motion.guard is not None:
+            return self._guard_step(motion, actual)
         follower = motion.follower
         if motion.aborting and follower.rate == 0.0:
             self._held = self._corrections(follower.position())
@@ -494,6 +591,55 @@ class RsiDriver(DriverBase):
         self._end_session()
         self._finish(motion, COMPLETED, "", actual=actual)
         return 1, self._held
+
+    def _guard_step(self, motion: _Motion, actual: List[float]) -> Tuple[int, List[float]]:
+        """One cycle of a guarded place: its step on this datagram's wrench; held once done.
+        (A late packet needs no rewind: each correction is the absolute command.)"""
+        guard = motion.guard
+        assert guard is not None
+        if motion.aborting:  # a collision stop, a safety stop, the driver closing: hold here
+            self._end_session()
+            self._finish(motion, ABORTED, motion.abort_reason, kind=motion.abort_kind)
+            return 1, self._held
+        if not guard.done:
+            command = self.mapping.to_kuka(guard.step(self.wrench)[self._to_config])
+            problem = self._beyond_limits(command, motion.last_command)
+            if problem is not None:
+                self._end_session()
+                self._finish(motion, ABORTED, problem, kind=GUARD_LIMIT)
+                return 1, self._held
+            motion.last_command = command
+            self._held = self._corrections(command)
+            motion.cycles += 1
+            if guard.done or motion.cycles % GUARD_EVENT_EVERY == 0:
+                self._publisher.events.append(
+                    {"event": "guard", "state": guard.state, "cycles": guard.cycles,
+                     "gap_m": guard.gap_m, "press_n": guard.press,
+                     "wrench": list(self.wrench) if self.wrench is not None else None})
+            return 0, self._held
+        if motion.settle_left > 0:
+            motion.settle_left -= 1
+            return 0, self._held
+        self._end_session()
+        self._finish(motion, COMPLETED, "", actual=actual)
+        return 1, self._held
+
+    def _beyond_limits(self, command: np.ndarray, last: Optional[np.ndarray]) -> Optional[str]:
+        """Why a guard's joint command may not go out (an axis' range, correction limit or
+        speed), or None."""
+        for i, axis in enumerate(self.config.axes):
+            value, correction = float(command[i]), float(command[i]) - self._reference[i]
+            speed = abs(value - last[i]) / self.config.cycle_s if last is not None else 0.0
+            if not axis.minimum <= value <= axis.maximum:
+                return "guarded place: {} = {:.3f} {} is outside its range".format(
+                    axis.kuka_name, value, axis.unit)
+            if not axis.correction_min <= correction <= axis.correction_max:
+                return "guarded place: {}'s correction {:.3f} {} is beyond its limit".format(
+                    axis.kuka_name, correction, axis.unit)
+            if speed > axis.max_speed * self.config.override:
+                return "guarded place: {} would move at {:.1f} {}/s, above its {:.1f}".format(
+                    axis.kuka_name, speed, axis.unit, axis.max_speed * self.config.override)
+        return None
 
     def _corrections(self, position: List[float]) -> List[float]:
         return [p - r for p, r in zip(position, self._reference)]
@@ -588,4 +734,21 @@ class RsiDriver(DriverBase):
             final=self.mapping.kuka_dict(axes) if axes is not None else {},
             final_positions=self.mapping.model_dict(axes) if axes is not None else {},
         )
+        if motion.guard is not None:
+            motion.guard_result = _guard_ended(motion.guard, status, reason, kind)
         motion.done.set()
+
+
+def _guard_ended(guard: GuardedPlace, status: str, reason: str,
+                 kind: Optional[str]) -> GuardResult:
+    """The guard's result: its own (seated, or its fault) when it ended by itself; stopped
+    from outside (an abort, lost communication), faulted with that cause."""
+    result = guard.result()
+    if status == COMPLETED and guard.done:
+        return result
+    return replace(result, state=FAULTED, fault=kind or status, reason=reason)
+
+
+def _guard_refused(kind: str, reason: str) -> GuardResult:
+    """A guarded place that never started: nothing moved."""
+    return GuardResult(FAULTED, kind, "refused: " + reason)

@@ -22,7 +22,8 @@ import socket
 import threading
 import time
 from collections import deque
-from typing import Callable, Dict, List, Mapping, Optional, Sequence, Tuple
+from multiprocessing.sharedctypes import RawArray
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 from .config import CYCLES_S, DriverConfig
 from .realtime import (
@@ -49,6 +50,35 @@ RUNNING, RESTARTING, SILENT, TIMED_OUT, ENDED, CLOSED = (
 )
 
 
+class SensorWire:
+    """The F/T sensor's cable to the controller: the physics (the server's process) puts each
+    cycle's measured wrench, the controller's sensor object reads the latest when it builds a
+    ``<Rob>`` (in its own process: shared memory handed over when it is spawned).
+
+    A sequence lock: the writer makes the count odd, writes the six values, makes it even; a
+    reader retries a copy the count changed under. No lock either side can hold, so neither
+    the controller's 4 ms clock nor the physics ever waits for the other."""
+
+    def __init__(self, memory: Any = None) -> None:
+        self.memory = RawArray("d", 7) if memory is None else memory  # count, Fx .. Tz
+
+    def put(self, wrench: Sequence[float]) -> None:
+        memory = self.memory
+        memory[0] += 1.0
+        memory[1:7] = [float(v) for v in wrench]
+        memory[0] += 1.0
+
+    def read(self) -> List[float]:
+        """The latest wrench (zeros before the first: a wired sensor always reads something;
+        one that never changes is what the guard's tare check calls dead)."""
+        memory = self.memory
+        while True:
+            count = memory[0]
+            values = memory[1:7]
+            if count == memory[0] and count % 2.0 == 0.0:
+                return values
+
+
 def default_correction_limits() -> Dict[str, Tuple[float, float]]:
     """AXISCORR limits matching the driver's defaults for the bundled robot."""
     return {a.kuka_name: (a.correction_min, a.correction_max) for a in DriverConfig().axes}
@@ -71,11 +101,15 @@ class SimulatedKukaController:
         cpu: Optional[int] = None,
         drop_every: int = 0,
         wrench: Optional[Callable[[], Optional[Sequence[float]]]] = None,
+        sensor_wire: Any = None,
     ) -> None:
         """``port``: the driver's RSI port (the controller is the UDP client). ``drop_every``:
         lose every n-th reply on the wire (0: none), as a bad cable or switch would.
         ``wrench``: the force/torque sensor the controller's sensor object reads each cycle
-        (Fx..Tz, docs/kuka-rsi.md), sent in every ``<Rob>`` as ``<FT>``; None: no sensor."""
+        (Fx..Tz, docs/kuka-rsi.md), sent in every ``<Rob>`` as ``<FT>``; None: no sensor.
+        ``sensor_wire``: a :class:`SensorWire`'s memory the sensor is read from instead (a
+        sensor wired to the controller; picklable, so a controller in its own process gets
+        it)."""
         if cycle not in CYCLES_S:
             raise ValueError("cycle must be 'ipo_fast' or 'ipo', not {!r}".format(cycle))
         self.target = (host, port)
@@ -108,7 +142,7 @@ class SimulatedKukaController:
         self._recent: deque = deque(maxlen=RECENT)  # (number, actual axes) of the latest
         self.stops = 0
         self.drop_every = drop_every
-        self.wrench = wrench
+        self.wrench = SensorWire(sensor_wire).read if sensor_wire is not None else wrench
         self.dropped = 0  # replies lost on purpose (drop_every); each counts as late
         self._late_run = 0  # consecutive late packets (the Timeout counter)
         self._reference = self._actual

@@ -7,6 +7,13 @@ the RSI loop and the controller run in processes of their own. The jaws close an
 between motions (:class:`ServedGripper`, the experiment's :class:`PhysicsGripper` in step with
 the stream).
 
+The F/T sensor at the flange (``physics_ft``) is read here after every cycle stepped near
+anything and put on the wire to the controller's process (``drivers.sim.SensorWire``), whose
+next ``<Rob>`` carries it as ``<FT>``: the wrench the RSI driver's guarded place reads is at
+least one cycle old, as a real sensor's is. During a guarded place the feed takes the
+controller's cycles every 4 ms (not every 20), so the force loop sees the world within a few
+cycles.
+
 A contact failure (``physics.CAUSES``) stops the robot as a controller's collision detection
 would: the feed asks the driver to abort the running motion with the cause
 (``RsiDriver.abort``: a stop along the path within the axes' limits, the execution returned
@@ -34,6 +41,7 @@ from hrcc.errors import HrccError
 from hrcc.model import Component
 
 from ..bridge import Bus
+from ..drivers.guarded import FAULTED, GuardedPlace, GuardResult
 from ..drivers.mapping import JointMapping
 from ..drivers.node import DriverNode
 from ..drivers.results import ABORTED, COMPLETED, PLANNING_JOINTS, ExecutionResult
@@ -41,6 +49,7 @@ from ..planning.pick_place import approved_pieces, piece_at
 from .errors import DrawnErrors
 from .physics import CYCLE, Failure, PhysicsSite
 from .physics_cell import PhysicsGripper, phase_of, stop_reason, stopped_by
+from .physics_ft import ForceTorqueSensor, SensorErrors
 from .site import SimulatedSite
 
 LOG = logging.getLogger("hrcc.physics")
@@ -54,8 +63,19 @@ class ServedPhysics:
     driver port the workflow drives (the driver node's, with the physics' collision stops)."""
 
     def __init__(self, site: SimulatedSite, physics: PhysicsSite, drawn: DrawnErrors,
-                 driver: DriverNode) -> None:
+                 driver: DriverNode, sensor: SensorErrors = SensorErrors(),
+                 seed: int = 0) -> None:
         self.site, self.physics, self.drawn, self.driver = site, physics, drawn, driver
+        # the flange's F/T sensor, wired to the controller when the driver node has the wire
+        self.sensor = ForceTorqueSensor(physics.tool_wrench, sensor, seed) \
+            if driver.sensor_wire is not None else None
+        self._guarding = False  # a guarded place runs: every cycle stepped and sensed
+        # which items are each stack's (the physics holds them in the site's stack order)
+        self._stack_items: dict[str, range] = {}
+        start = 0
+        for name, stack in site.stacks.items():
+            self._stack_items[name] = range(start, start + stack.quantity)
+            start += stack.quantity
         mapping = JointMapping(driver.driver_config)
         self._mapping = mapping
         self._order = [list(mapping.joint_names).index(name) for name in PLANNING_JOINTS]
@@ -97,7 +117,7 @@ class ServedPhysics:
         LOG.info("physics: %s", self.summary())
 
     def _run(self) -> None:
-        while not self._stop.wait(POLL_S):
+        while not self._stop.wait(CYCLE if self._guarding else POLL_S):
             try:
                 self.catch_up()
             except Exception:  # noqa: BLE001 - the controller stopping ends the feed quietly
@@ -132,9 +152,12 @@ class ServedPhysics:
         it belongs to; judging goes on after a failure (the robot stops within its braking
         distance, maybe still pushing): each cycle in contact is one more."""
         failures, index = [], 0
+        sensed = self.sensor is not None and self._guarding
         while index < len(qs):
-            end = self._phase_until(first + index, min(len(qs) - index, CHUNK))
+            end = 1 if sensed else self._phase_until(first + index, min(len(qs) - index, CHUNK))
             stopped = self.physics.stream(qs[index:index + end])
+            if self.sensor is not None and (sensed or index + end >= len(qs)):
+                self._sense()
             time.sleep(0)  # let the bridge's loop take the interpreter between chunks
             if stopped is None:
                 index += end
@@ -143,6 +166,11 @@ class ServedPhysics:
             self.physics.failure = None
             index += stopped + 1
         return failures
+
+    def _sense(self) -> None:
+        """The sensor's reading of what the tool feels now, on the wire to the controller."""
+        assert self.sensor is not None and self.driver.sensor_wire is not None
+        self.driver.sensor_wire.put(self.sensor.sample())
 
     def _phase_until(self, cycle: int, count: int) -> int:
         """Set the physics' phase for controller cycle ``cycle``; how many of the next
@@ -230,6 +258,34 @@ class ServedPhysics:
                            kind=failure.cause)
         return result
 
+    def guarded_place(self, guard: GuardedPlace, approval: str,
+                      on_cycle: Any = None) -> GuardResult:
+        """The guarded place in the RSI driver's loop (``DriverNode.guarded_place``), the
+        physics stepping and sensing every cycle the controller applies meanwhile; a contact
+        failure the physics finds stops it (the fault is its cause)."""
+        with self._lock:
+            self.catch_up()
+            self._pieces, self.physics.phase = [], "place"
+            self._motion_first = self._seen
+            pending, self._pending, self._motion_failure = self._pending, None, None
+            self._moving = pending is None
+            self._guarding = pending is None
+        if pending is not None:
+            return GuardResult(FAULTED, pending.cause, stop_reason(pending))
+        try:
+            result = self.driver.guarded_place(guard, approval, on_cycle)
+        finally:
+            with self._lock:
+                self.catch_up()
+                self._moving = self._guarding = False
+                failure = self._motion_failure
+                if failure is None:
+                    self.physics.arrive()
+        if failure is not None:
+            return replace(result, state=FAULTED, fault=failure.cause,
+                           reason=stop_reason(failure))
+        return result
+
     # -- what the site shows -----------------------------------------------------------------
 
     def state(self) -> dict[str, Any]:
@@ -238,17 +294,22 @@ class ServedPhysics:
         as if a person had put it back (the workflow asks about the cut-short execution)."""
         with self._lock:
             placed = {k: v.tolist() for k, v in self.physics.placed_poses().items()}
-            on_stack = len(self.physics.stack) - len(placed)
-        (item_type,) = self.site.stacks
-        return {"placed": placed, "quantities": {item_type: on_stack}, "held": None}
+            quantities = self._on_stacks(held=False)
+        return {"placed": placed, "quantities": quantities, "held": None}
+
+    def _on_stacks(self, held: bool) -> dict[str, int]:
+        """Each stack's items the physics has neither placed nor (with ``held``) in the jaws."""
+        gone = set(self.physics.placed) | ({self.physics.held} if held and
+                                           self.physics.held is not None else set())
+        return {name: sum(1 for i in items if i not in gone)
+                for name, items in self._stack_items.items()}
 
     def settled_to_site(self) -> None:
         """The kinematic site's record of where things are, from the physics."""
         with self._lock:
             self.site.placed = self.physics.placed_poses()
-            (stack,) = self.site.stacks.values()
-            stack.quantity = len(self.physics.stack) - len(self.physics.placed) - \
-                (self.physics.held is not None)
+            for name, quantity in self._on_stacks(held=True).items():
+                self.site.stacks[name].quantity = quantity
 
     def figures(self) -> dict[str, float]:
         """Cost per 4 ms controller cycle (ms): CPU, and wall time per take (p50/p99/max)."""
