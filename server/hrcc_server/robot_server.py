@@ -4,8 +4,9 @@
 By default the robot is the simulated cell (``--sim drywall|blocks``): a simulated site, the
 synthetic camera and the real RSI driver against the simulated KUKA controller; with
 ``physics`` the site (blocks or drywall) is the MuJoCo physics following the controller, its
-flange's F/T sensor wired to the controller's datagrams (``sim.served_physics``). A real robot is ``[driver] controller = "rsi"`` in the config and no
-``--sim``: nothing else changes.
+flange's F/T sensor wired to the controller's datagrams (``sim.served_physics``). A real
+robot is ``[driver] controller = "rsi"`` in the config and no ``--sim``: nothing else
+changes.
 """
 
 from __future__ import annotations
@@ -187,7 +188,8 @@ def _physics(site: SimulatedSite | None, robot: RobotModel, drawn: DrawnErrors,
         physics = drywall_physics(site, robot, drawn)
     else:
         physics = physics_site(site, robot, drawn)
-    return ServedPhysics(site, physics, drawn, driver, seed=seed)
+    return ServedPhysics(site, physics, drawn, driver, seed=seed,
+                         lockstep=site.scenario == "drywall")  # its places press on by force
 
 
 def _gripper(site: SimulatedSite | None, world: Any) -> Any:

@@ -41,8 +41,8 @@ def cell():
     start = believed @ translation_matrix([0.0, 0.0, STANDOFF])
     ik = InverseKinematics(robot).solve(start @ FLIP, robot.home(2.25))
     assert ik.ok
-    node = DriverNode({"realtime_priority": 0}, home_q=ik.q.tolist(), sensor_wire=SensorWire())
-    world = ServedPhysics(site, physics, drawn, node)
+    node = DriverNode(None, home_q=ik.q.tolist(), sensor_wire=SensorWire())
+    world = ServedPhysics(site, physics, drawn, node, lockstep=True)
     node._start_robot()  # the node's robot without a bus: the driver and the controller
     try:
         asyncio.run(world.start(None))

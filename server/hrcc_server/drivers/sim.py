@@ -44,6 +44,7 @@ DEFAULT_AXES = ("A1", "A2", "A3", "A4", "A5", "A6", "E1")
 HOME = {"A1": 0.0, "A2": -90.0, "A3": 90.0, "A4": 0.0, "A5": 45.0, "A6": 0.0, "E1": 1000.0}
 HISTORY_LIMIT = 1_000_000
 RECENT = 4096  # applied positions positions_since() can hand out (16 s at 4 ms)
+LOCKSTEP_LAG = 0  # cycles a world in lockstep may be behind what the controller applied
 
 RUNNING, RESTARTING, SILENT, TIMED_OUT, ENDED, CLOSED = (
     "running", "restarting", "silent", "timed_out", "ended", "closed"
@@ -55,26 +56,44 @@ class SensorWire:
     cycle's measured wrench, the controller's sensor object reads the latest when it builds a
     ``<Rob>`` (in its own process: shared memory handed over when it is spawned).
 
-    A sequence lock: the writer makes the count odd, writes the six values, makes it even; a
-    reader retries a copy the count changed under. No lock either side can hold, so neither
-    the controller's 4 ms clock nor the physics ever waits for the other."""
+    A sequence lock: the writer makes the count odd, writes, makes it even; a reader retries a
+    copy the count changed under. No lock either side can hold, so neither the controller's
+    4 ms clock nor the physics ever waits for the other — except in **lockstep**
+    (:meth:`lockstep`, while a guarded place presses): then the controller sends no datagram
+    while the world is more than :data:`LOCKSTEP_LAG` cycles behind what it applied (a
+    simulated world slower than real time must not hand a force loop a stale force; a real
+    sensor is never behind the robot). Those cycles count as the controller's ``waited``."""
 
     def __init__(self, memory: Any = None) -> None:
-        self.memory = RawArray("d", 7) if memory is None else memory  # count, Fx .. Tz
+        # count, Fx .. Tz, the controller cycles the world has followed, lockstep on
+        self.memory = RawArray("d", 9) if memory is None else memory
 
-    def put(self, wrench: Sequence[float]) -> None:
+    def put(self, wrench: Sequence[float], followed: int = -1) -> None:
+        """The sensor's reading with the world ``followed`` of the controller's cycles in."""
         memory = self.memory
         memory[0] += 1.0
         memory[1:7] = [float(v) for v in wrench]
+        memory[7] = float(followed)
         memory[0] += 1.0
+
+    def lockstep(self, on: bool) -> None:
+        self.memory[8] = 1.0 if on else 0.0
 
     def read(self) -> List[float]:
         """The latest wrench (zeros before the first: a wired sensor always reads something;
         one that never changes is what the guard's tare check calls dead)."""
+        return self._copy()[1:7]
+
+    def behind(self, applied: int) -> bool:
+        """In lockstep, whether the world is too far behind the ``applied`` cycles."""
+        copy = self._copy()
+        return copy[8] == 1.0 and 0.0 <= copy[7] < applied - LOCKSTEP_LAG
+
+    def _copy(self) -> List[float]:
         memory = self.memory
         while True:
             count = memory[0]
-            values = memory[1:7]
+            values = memory[:]
             if count == memory[0] and count % 2.0 == 0.0:
                 return values
 
@@ -142,7 +161,9 @@ class SimulatedKukaController:
         self._recent: deque = deque(maxlen=RECENT)  # (number, actual axes) of the latest
         self.stops = 0
         self.drop_every = drop_every
-        self.wrench = SensorWire(sensor_wire).read if sensor_wire is not None else wrench
+        self._wire = SensorWire(sensor_wire) if sensor_wire is not None else None
+        self.wrench = self._wire.read if self._wire is not None else wrench
+        self.waited = 0  # cycles not sent: the world in lockstep was behind (SensorWire)
         self.dropped = 0  # replies lost on purpose (drop_every); each counts as late
         self._late_run = 0  # consecutive late packets (the Timeout counter)
         self._reference = self._actual
@@ -246,6 +267,9 @@ class SimulatedKukaController:
             sleep_until(deadline)
 
     def _exchange(self, deadline: float) -> None:
+        if self._wire is not None and self._wire.behind(self.applied):
+            self.waited += 1  # the simulated world is not there yet: this cycle waits for it
+            return
         sock = self._sock
         for datagram in self._inject:
             sock.sendto(datagram, self.target)

@@ -64,8 +64,12 @@ class ServedPhysics:
 
     def __init__(self, site: SimulatedSite, physics: PhysicsSite, drawn: DrawnErrors,
                  driver: DriverNode, sensor: SensorErrors = SensorErrors(),
-                 seed: int = 0) -> None:
+                 seed: int = 0, lockstep: bool = False) -> None:
+        """``lockstep``: the controller never runs ahead of the world (``SensorWire``): a
+        cell whose places press (drywall) keeps the world and the force in step with the
+        robot all the time, so a guarded place never starts on a world seconds behind."""
         self.site, self.physics, self.drawn, self.driver = site, physics, drawn, driver
+        self.lockstep = lockstep and driver.sensor_wire is not None
         # the flange's F/T sensor, wired to the controller when the driver node has the wire
         self.sensor = ForceTorqueSensor(physics.tool_wrench, sensor, seed) \
             if driver.sensor_wire is not None else None
@@ -107,17 +111,22 @@ class ServedPhysics:
         self._seen = first + len(rows)
         q = await asyncio.to_thread(self.driver.current_q)
         self.physics.stand_at(q)
+        if self.lockstep:
+            self._sense(self._seen)  # the world is where the controller is: go on in step
+            self.driver.sensor_wire.lockstep(True)
         self._thread = threading.Thread(target=self._run, name="hrcc-physics", daemon=True)
         self._thread.start()
 
     async def stop(self) -> None:
+        if self.driver.sensor_wire is not None:
+            self.driver.sensor_wire.lockstep(False)  # the controller must not wait on a stop
         self._stop.set()
         if self._thread is not None:
             await asyncio.to_thread(self._thread.join, 5)
         LOG.info("physics: %s", self.summary())
 
     def _run(self) -> None:
-        while not self._stop.wait(CYCLE if self._guarding else POLL_S):
+        while not self._stop.wait(CYCLE if self._guarding or self.lockstep else POLL_S):
             try:
                 self.catch_up()
             except Exception:  # noqa: BLE001 - the controller stopping ends the feed quietly
@@ -157,7 +166,7 @@ class ServedPhysics:
             end = 1 if sensed else self._phase_until(first + index, min(len(qs) - index, CHUNK))
             stopped = self.physics.stream(qs[index:index + end])
             if self.sensor is not None and (sensed or index + end >= len(qs)):
-                self._sense()
+                self._sense(first + index + end)
             time.sleep(0)  # let the bridge's loop take the interpreter between chunks
             if stopped is None:
                 index += end
@@ -167,10 +176,11 @@ class ServedPhysics:
             index += stopped + 1
         return failures
 
-    def _sense(self) -> None:
-        """The sensor's reading of what the tool feels now, on the wire to the controller."""
+    def _sense(self, followed: int) -> None:
+        """The sensor's reading of what the tool feels now, the world having followed
+        ``followed`` of the controller's cycles, on the wire to the controller."""
         assert self.sensor is not None and self.driver.sensor_wire is not None
-        self.driver.sensor_wire.put(self.sensor.sample())
+        self.driver.sensor_wire.put(self.sensor.sample(), followed)
 
     def _phase_until(self, cycle: int, count: int) -> int:
         """Set the physics' phase for controller cycle ``cycle``; how many of the next
@@ -272,9 +282,14 @@ class ServedPhysics:
             self._guarding = pending is None
         if pending is not None:
             return GuardResult(FAULTED, pending.cause, stop_reason(pending))
+        wire = self.driver.sensor_wire
+        if wire is not None:  # the force loop never reads a force older than the world
+            wire.lockstep(True)
         try:
             result = self.driver.guarded_place(guard, approval, on_cycle)
         finally:
+            if wire is not None:
+                wire.lockstep(self.lockstep)
             with self._lock:
                 self.catch_up()
                 self._moving = self._guarding = False
