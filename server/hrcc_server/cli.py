@@ -63,12 +63,18 @@ def register(subparsers: Any) -> None:
                        "a real cell, the design stands in for the as-built site")
     robot.add_argument("--seed", type=int, default=0, help="draws the simulated site's deviation")
     robot.add_argument("--physics", action="store_true",
-                       help="with --sim blocks: the site is a MuJoCo physics following the "
-                       "simulated controller cycle by cycle; a contact failure stops the robot "
-                       "(docs/experiments.md)")
+                       help="with --sim blocks or drywall: the site is a MuJoCo physics "
+                       "following the simulated controller cycle by cycle, its flange's F/T "
+                       "sensor in the controller's datagrams; a contact failure stops the "
+                       "robot (docs/experiments.md)")
     robot.add_argument("--errors", default="none", metavar="default|none|FILE.toml",
                        help="with --physics: the cell's errors drawn from --seed, as in hrcc "
                        "experiment (default none: the nominal cell)")
+    robot.add_argument("--sensing", choices=("open", "closed", "guarded"), default="closed",
+                       help="how a place is done: open (as planned), closed (the held item "
+                       "and its neighbour measured first; default) or guarded (closed, and a "
+                       "panel pressed on by force over RSI before its release; [guard] sets "
+                       "its limits)")
     robot.add_argument("--approve", choices=("remote", "auto", "terminal"), default="remote",
                        help="who answers the robot's questions: any rosbridge client (default), "
                        "nobody (auto: accept every suggestion), or this console")
@@ -91,6 +97,7 @@ def register(subparsers: Any) -> None:
 
 def serve(args: argparse.Namespace) -> int:
     from .robot_server import ServerOptions, build_server, load_server_config
+    from .workflow.engine import Sensing, WorkflowSettings
 
     config = load_server_config(args.config)  # every problem of the file at once, exit 2
     options = {option: getattr(args, option) for option in (
@@ -107,7 +114,8 @@ def serve(args: argparse.Namespace) -> int:
         policy=args.approve, journal=args.journal, tcp_speed_cap=args.tcp_speed,
         mesh_port=None if args.no_mesh_server else args.mesh_port,
         config_dir=Path(args.config).resolve().parent if args.config else None,
-        physics=args.physics, errors=args.errors, self_approval=args.allow_self_approval))
+        physics=args.physics, errors=args.errors, self_approval=args.allow_self_approval,
+        settings=WorkflowSettings(sensing=Sensing(args.sensing))))
     secret = server.app.bridge.secret  # the configured one, or this run's
     companions = [embedded_gui(gui_settings(args, "", secret))] if args.gui else []
     asyncio.run(run_until_signal(server.app, companions))

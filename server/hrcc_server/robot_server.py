@@ -12,7 +12,7 @@ changes.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +23,7 @@ from .app import ServerApp
 from .bridge import BridgeConfig
 from .bridge.config import check_inline_secret
 from .config import load_config
+from .drivers.config import GuardConfig
 from .drivers.node import DriverNode, DriverNodeConfig
 from .drivers.sim import SensorWire
 from .health import HealthNode, bridge_part, camera_part, driver_part, task_of, workflow_part
@@ -49,7 +50,7 @@ PHYSICS_SCENARIOS = ("blocks", "drywall")  # the sites served in MuJoCo (--physi
 HOME_RAIL = 2.25  # m: the middle of the linear unit, where both case studies start
 
 CONFIG_SECTIONS = {"bridge": BridgeConfig, "driver": DriverNodeConfig,
-                   "perception": PerceptionConfig}
+                   "perception": PerceptionConfig, "guard": GuardConfig}
 """The sections ``hrcc serve --config`` accepts, each validated by its model."""
 
 
@@ -131,6 +132,9 @@ def build_server(options: ServerOptions) -> RobotServer:
                            tcp_speed_cap=options.tcp_speed_cap)
     planner = CellPlanner(robot, PickPlaceOptions(timing=timing))
     world = _physics(site, robot, drawn, driver, options.seed) if options.physics else None
+    guard = options.config.get("guard")  # [guard]: the guarded place's limits
+    settings = options.settings if guard is None else \
+        replace(options.settings, guard=guard.limits())
     scanning = _scanning(options, robot, site, app, driver, planner,
                          None if options.errors == "none" else drawn) if options.scan else None
 
@@ -149,7 +153,7 @@ def build_server(options: ServerOptions) -> RobotServer:
                             _gripper(site, world), make_decider(options.policy, status_line,
                                                          options.self_approval),
                             publish, journal_,
-                            scanner, scan_qs, options.settings, snapshots)
+                            scanner, scan_qs, settings, snapshots)
         status_line.workflow = workflow
         return workflow
 

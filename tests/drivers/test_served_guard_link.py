@@ -9,6 +9,7 @@ import threading
 import time
 
 import numpy as np
+import pytest
 from hrcc_server.drivers.guarded import GuardedPlace, GuardLimits
 from hrcc_server.drivers.isolated import IsolatedSimulator
 from hrcc_server.drivers.rsi import RsiDriver
@@ -92,3 +93,24 @@ def test_a_guarded_place_the_controller_falls_silent_during_stops_with_comm_lost
     assert result.fault == "comm_lost", result
     assert "communication lost" in result.reason
     assert 0.0 < result.travel_m < 0.01  # it moved, and stopped when the datagrams did
+
+
+def test_the_guard_section_of_the_servers_config_is_validated_and_located(tmp_path):
+    from hrcc_server.config import ConfigError
+    from hrcc_server.robot_server import load_server_config
+
+    good = tmp_path / "good.toml"
+    good.write_text("[guard]\nforce_n = 40\nspeed_m_s = 0.005\n")
+    limits = load_server_config(good)["guard"].limits()
+    assert (limits.force_n, limits.speed_m_s, limits.max_force_n) == (40.0, 0.005, 80.0)
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[guard]\nforce_n = 60.0\nhold_cycles = "many"\nforse_n = 1\n')
+    with pytest.raises(ConfigError) as caught:
+        load_server_config(bad)
+    message = caught.value.message
+    assert "[guard] hold_cycles: expected an integer, got 'many'" in message, message
+    assert "[guard] forse_n: unknown key" in message, message
+    bad.write_text("[guard]\nforce_n = 60.0\n")
+    with pytest.raises(ConfigError, match=r"\[guard\] guard limits: force_n = 60.0 "
+                       r"\(between 20 and 50 N\)"):
+        load_server_config(bad)

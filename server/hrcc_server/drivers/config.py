@@ -234,3 +234,33 @@ class _DriverFile(DriverConfig):
     """A driver file as written: its ``axes`` are per-axis changes to the defaults."""
 
     axes: AxisOverrides = []  # type: ignore[valid-type,assignment]
+
+
+def _guard_fields() -> dict[str, Any]:
+    from dataclasses import fields
+
+    from .guarded import GuardLimits
+
+    types = {"float": float, "int": int}
+    return {f.name: (types[f.type] if isinstance(f.type, str) else f.type, f.default)
+            for f in fields(GuardLimits)}
+
+
+class _GuardChecks(ConfigModel):
+    """The figures' own checks (``GuardLimits``), each broken one named in the message."""
+
+    @model_validator(mode="after")
+    def _safe(self) -> "_GuardChecks":
+        self.limits()  # raises ValueError naming every figure out of its safe range
+        return self
+
+    def limits(self) -> Any:
+        """The ``drivers.guarded.GuardLimits`` these values are."""
+        from .guarded import GuardLimits
+
+        return GuardLimits(**self.model_dump())
+
+
+GuardConfig = create_model("GuardConfig", __base__=_GuardChecks, **_guard_fields())
+"""The ``[guard]`` section: the guarded place's limits (``drivers.guarded.GuardLimits``), each
+key one of its fields with the same safe default; docs/configuration.md lists them."""
