@@ -21,7 +21,13 @@ import numpy as np
 from hrcc import wire
 from hrcc.credential import client_secret
 from hrcc.errors import HrccError
-from hrcc.frames import frame_data_from_matrix, invert, pose_error, rotation_angle
+from hrcc.frames import (
+    frame_data_from_matrix,
+    invert,
+    pose_error,
+    rotation_angle,
+    translation_matrix,
+)
 from hrcc.grip import pose_indicator
 from hrcc.records import RecordSet
 from hrcc.wire import FINAL_STATES, State
@@ -29,7 +35,7 @@ from rich.console import Console
 from rich.table import Table
 
 from .gui.options import add_gui_options, gui_settings, local_url
-from .sim.site import SCENARIOS, SimulatedSite, make_site
+from .sim.site import SCENARIOS, SimulatedSite, make_site, raised
 
 DEMO_TCP_SPEED = 1.0  # m/s: the simulated cell runs as in AUT mode (T1 would be 0.25)
 # A fault is a question (the task goes on after it); only FINAL_STATES end the wait.
@@ -49,6 +55,9 @@ class DemoOptions:
     timeout: float = 900.0
     journal: str | None = None
     gui: Any = None  # GuiSettings: answer every prompt in the browser twin (remote policy)
+    physics: bool = False  # the served MuJoCo site the experiments use (sim.served_physics)
+    errors: str = "none"  # with physics: the error model drawn from the seed
+    sensing: str = "closed"  # open | closed | guarded (workflow.engine.Sensing)
 
 
 def register(subparsers: Any) -> None:
@@ -73,6 +82,18 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--timeout", type=float, metavar="S",
                         help="give up after this many seconds (default 900; 3600 with --gui, "
                         "where a person answers)")
+    parser.add_argument("--physics", action="store_true",
+                        help="run the cell in the MuJoCo physics the experiments use, served: "
+                        "the RSI driver and the simulated controller in their own processes, "
+                        "the world following the controller, a contact stopping the robot "
+                        "(docs/experiments.md)")
+    parser.add_argument("--errors", metavar="default|none|FILE.toml",
+                        help="with --physics: the cell's errors drawn from --seed (default: "
+                        "default, the experiments' error model)")
+    parser.add_argument("--sensing", choices=("open", "closed", "guarded"), default="closed",
+                        help="how a place is done: open, closed (measured before the place; "
+                        "default) or guarded (closed, and a panel pressed on by force over "
+                        "RSI before its release)")
     add_gui_options(parser, embedded=True)
     parser.set_defaults(func=_command)
 
@@ -82,9 +103,17 @@ def _command(args: argparse.Namespace) -> int:
     if gui is not None and args.approve == "terminal":
         raise HrccError("--gui answers the prompts in the browser: leave out --approve terminal",
                         2)
+    if args.errors is not None and not args.physics:
+        raise HrccError(f"--errors {args.errors} draws the physics' errors: it needs --physics",
+                        2)
+    if args.physics and args.url:
+        raise HrccError("--physics runs an embedded cell: leave out --url", 2)
     options = DemoOptions(args.scenario, args.seed, "remote" if gui else args.approve,
                           args.report, args.output, args.url, args.tcp_speed,
-                          args.timeout or (3600.0 if gui else 900.0), gui=gui)
+                          args.timeout or (3600.0 if gui else 900.0), gui=gui,
+                          physics=args.physics,
+                          errors=(args.errors or "default") if args.physics else "none",
+                          sensing=args.sensing)
     report = run_demo(options, Console())
     return 0 if report["success"] else 1
 
@@ -97,6 +126,8 @@ def run_demo(options: DemoOptions, console: Console) -> dict[str, Any]:
     if not (0 < options.tcp_speed <= 4.0):
         raise HrccError(f"--tcp-speed must be in (0, 4] m/s, got {options.tcp_speed}", 2)
     site = make_site(options.scenario, options.seed)
+    if options.physics and options.scenario == "blocks":  # released 2 mm above the floor
+        site.design = raised(site.design, _release_height())  # (5.1; on it: hit_ground)
     out = Path(options.output or f"out/{options.scenario}-as-built.3dm")
     design_path = out.with_name(f"{options.scenario}-design.3dm")
     try:
@@ -106,7 +137,8 @@ def run_demo(options: DemoOptions, console: Console) -> dict[str, Any]:
     file3dm.write_model(site.design, str(design_path))
     model, issues = file3dm.read_model(str(design_path))
     console.print(f"[bold]hrcc demo[/] {options.scenario}, seed {options.seed}: "
-                  f"{_truth_text(site)}")
+                  f"{_truth_text(site)}" + (f"; physics, errors {options.errors}, sensing "
+                                            f"{options.sensing}" if options.physics else ""))
     console.print(f"design model: {design_path} ({len(model)} components, "
                   f"{len(model.targets_in_order())} Targets)")
 
@@ -117,7 +149,8 @@ def run_demo(options: DemoOptions, console: Console) -> dict[str, Any]:
         embedded = _start_embedded(options)
         url = embedded.app.url
         secret = embedded.app.bridge.secret
-        console.print(f"embedded server on {url} (simulated KUKA over RSI on loopback)")
+        console.print(f"embedded server on {url} (simulated KUKA over RSI on loopback"
+                      + (", the world in MuJoCo)" if options.physics else ")"))
     began = time.perf_counter()
     try:
         if options.gui is not None:
@@ -156,6 +189,13 @@ def run_demo(options: DemoOptions, console: Console) -> dict[str, Any]:
     return report
 
 
+def _release_height() -> float:
+    """The experiments' release height above the floor (m; section 5.1)."""
+    from .experiment.trials import RELEASE_HEIGHT  # the physics' modules load only here
+
+    return RELEASE_HEIGHT
+
+
 @dataclass
 class _Embedded:
     app: Any
@@ -167,6 +207,7 @@ def _start_embedded(options: DemoOptions) -> _Embedded:
     from .app import BackgroundServer
     from .bridge import BridgeConfig
     from .robot_server import ServerOptions, build_server, load_server_config
+    from .workflow.engine import Sensing, WorkflowSettings
 
     config = load_server_config()
     bridge: BridgeConfig = config["bridge"]
@@ -174,7 +215,10 @@ def _start_embedded(options: DemoOptions) -> _Embedded:
     server = build_server(ServerOptions(config=config, scenario=options.scenario,
                                         seed=options.seed, policy=options.approve,
                                         tcp_speed_cap=options.tcp_speed,
-                                        journal=options.journal))
+                                        journal=options.journal, physics=options.physics,
+                                        errors=options.errors,
+                                        settings=WorkflowSettings(
+                                            sensing=Sensing(options.sensing))))
     background = BackgroundServer(server.app)
     background.start()
     return _Embedded(server.app, background, server)
@@ -224,14 +268,19 @@ def _truth_text(site: SimulatedSite) -> str:
 def _report(options: DemoOptions, site: SimulatedSite | None, records: RecordSet,
             final: dict[str, Any], elapsed: float, embedded: _Embedded | None) -> dict[str, Any]:
     components = []
+    # with --physics, where the items are is the physics' (their settled poses)
+    served = embedded.server.site if embedded is not None and options.physics else None
+    floor = np.eye(4)
+    if options.physics and options.scenario == "blocks":  # a released block drops onto it
+        floor = translation_matrix([0.0, 0.0, -_release_height()])
     for record in records.records:
         row: dict[str, Any] = {"id": record.design_id, "source": record.source.value,
                                "installed_frame": frame_data_from_matrix(record.frame)}
         if site is not None:
             target = site.design.get(record.design_id)
             row["type"] = target.type
-            truth = site.truth_frame(record.design_id)
-            placed = site.placed.get(record.design_id, record.frame)
+            truth = floor @ site.truth_frame(record.design_id)
+            placed = (served or site).placed.get(record.design_id, record.frame)
             position, rotation = pose_error(placed, truth)
             row.update(position_error_m=position, orientation_error_deg=math.degrees(rotation),
                        truth_frame=frame_data_from_matrix(truth),

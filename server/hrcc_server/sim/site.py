@@ -310,7 +310,8 @@ def block_site(seed: int, gap: float, stud_offset: float, release_height: float 
     return _blocks(seed, np.random.default_rng(seed), gap, stud_offset, release_height)
 
 
-def _raised(design: BimModel, height: float) -> BimModel:
+def raised(design: BimModel, height: float) -> BimModel:
+    """``design`` with its Targets drawn ``height`` m higher (section 5.1's release)."""
     if height == 0.0:
         return design
     lift = translation_matrix([0.0, 0.0, height])
@@ -322,7 +323,7 @@ def _raised(design: BimModel, height: float) -> BimModel:
 
 def _blocks(seed: int, rng: np.random.Generator, gap: float | None = None,
             stud_offset: float | None = None, release_height: float = 0.0) -> SimulatedSite:
-    design = _raised(blocks_model() if gap is None else blocks_model(gap), release_height)
+    design = raised(blocks_model() if gap is None else blocks_model(gap), release_height)
     offset = float(rng.uniform(0.0, 0.2))
     if stud_offset is not None:
         offset = stud_offset
