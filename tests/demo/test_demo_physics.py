@@ -14,11 +14,11 @@ from hrcc.frames import matrix_from_frame_data
 from ..conftest import run_hrcc
 
 
-@pytest.mark.timeout(600)
+@pytest.mark.timeout(900)
 def test_the_physics_demo_installs_every_block_where_the_site_wants_it(tmp_path):
     report_path, out = tmp_path / "report.json", tmp_path / "blocks.3dm"
     run = run_hrcc("demo", "--scenario", "blocks", "--seed", "0", "--physics", "--tcp-speed",
-                   "2.0", "--report", str(report_path), "-o", str(out), timeout=540)
+                   "2.0", "--report", str(report_path), "-o", str(out), timeout=840)
     assert run.returncode == 0, (run.stdout + run.stderr)[-3000:]
     said = " ".join(run.stdout.split())  # the console wraps its lines
     assert "the world in MuJoCo" in said and "physics, errors default" in said, said

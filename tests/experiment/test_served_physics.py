@@ -153,8 +153,8 @@ def test_a_block_pushed_into_the_stud_stops_the_robot_with_a_collision_fault(tmp
 
 
 @pytest.mark.parametrize("args, culprit", [
-    (["--physics"], "--physics needs --sim blocks, not --sim drywall"),
-    (["--sim", "none", "--physics"], "--physics needs --sim blocks, not --sim none"),
+    (["--sim", "none", "--physics"], "--physics needs --sim blocks or --sim drywall, not "
+     "--sim none"),
     (["--sim", "blocks", "--errors", "default"], "--errors default draws the physics site's "
      "errors: it needs --physics"),
     (["--sim", "blocks", "--physics", "--errors", "nowhere.toml"], "nowhere.toml: no such"),
