@@ -192,8 +192,7 @@ def _physics(site: SimulatedSite | None, robot: RobotModel, drawn: DrawnErrors,
         physics = drywall_physics(site, robot, drawn)
     else:
         physics = physics_site(site, robot, drawn)
-    return ServedPhysics(site, physics, drawn, driver, seed=seed,
-                         lockstep=site.scenario == "drywall")  # its places press on by force
+    return ServedPhysics(site, physics, drawn, driver, seed=seed)
 
 
 def _gripper(site: SimulatedSite | None, world: Any) -> Any:

@@ -42,7 +42,7 @@ def cell():
     ik = InverseKinematics(robot).solve(start @ FLIP, robot.home(2.25))
     assert ik.ok
     node = DriverNode(None, home_q=ik.q.tolist(), sensor_wire=SensorWire())
-    world = ServedPhysics(site, physics, drawn, node, lockstep=True)
+    world = ServedPhysics(site, physics, drawn, node)
     node._start_robot()  # the node's robot without a bus: the driver and the controller
     try:
         asyncio.run(world.start(None))

@@ -11,8 +11,9 @@ The F/T sensor at the flange (``physics_ft``) is read here after every cycle ste
 anything and put on the wire to the controller's process (``drivers.sim.SensorWire``), whose
 next ``<Rob>`` carries it as ``<FT>``: the wrench the RSI driver's guarded place reads is at
 least one cycle old, as a real sensor's is. During a guarded place the feed takes the
-controller's cycles every 4 ms (not every 20), so the force loop sees the world within a few
-cycles.
+controller's cycles every 4 ms (not every 20) and the controller runs in lockstep with the
+world (``SensorWire.lockstep``: after the world caught up, no datagram while it is behind), so
+the force loop never reads a force older than the world, however slow the machine.
 
 A contact failure (``physics.CAUSES``) stops the robot as a controller's collision detection
 would: the feed asks the driver to abort the running motion with the cause
@@ -56,6 +57,10 @@ LOG = logging.getLogger("hrcc.physics")
 POLL_S = 0.02  # s between takes of the controller's new cycles (5 cycles at 4 ms)
 COSTS_KEPT = 4096  # takes whose cost per cycle is kept for the percentiles
 CHUNK = 5  # cycles stepped before the interpreter is offered to other threads
+# Before a guarded place turns the lockstep on, the world catches up with the free-running
+# controller to within this many cycles (at most this many takes): the controller then waits
+# only a few cycles for it, far from the RSI link's 0.5 s watchdog.
+CATCH_UP_CYCLES, CATCH_UP_TAKES = 3, 200
 
 
 class ServedPhysics:
@@ -64,12 +69,8 @@ class ServedPhysics:
 
     def __init__(self, site: SimulatedSite, physics: PhysicsSite, drawn: DrawnErrors,
                  driver: DriverNode, sensor: SensorErrors = SensorErrors(),
-                 seed: int = 0, lockstep: bool = False) -> None:
-        """``lockstep``: the controller never runs ahead of the world (``SensorWire``): a
-        cell whose places press (drywall) keeps the world and the force in step with the
-        robot all the time, so a guarded place never starts on a world seconds behind."""
+                 seed: int = 0) -> None:
         self.site, self.physics, self.drawn, self.driver = site, physics, drawn, driver
-        self.lockstep = lockstep and driver.sensor_wire is not None
         # the flange's F/T sensor, wired to the controller when the driver node has the wire
         self.sensor = ForceTorqueSensor(physics.tool_wrench, sensor, seed) \
             if driver.sensor_wire is not None else None
@@ -100,6 +101,7 @@ class ServedPhysics:
         self.cpu_seconds = 0.0  # this thread's CPU time for them
         self.costs: deque[float] = deque(maxlen=COSTS_KEPT)  # wall s per cycle, per take
         self.most_behind = 0  # cycles in the largest batch (how far the world lagged)
+        self._last_take = 0  # cycles in the latest batch
 
     # -- the node's life ---------------------------------------------------------------------
 
@@ -111,9 +113,6 @@ class ServedPhysics:
         self._seen = first + len(rows)
         q = await asyncio.to_thread(self.driver.current_q)
         self.physics.stand_at(q)
-        if self.lockstep:
-            self._sense(self._seen)  # the world is where the controller is: go on in step
-            self.driver.sensor_wire.lockstep(True)
         self._thread = threading.Thread(target=self._run, name="hrcc-physics", daemon=True)
         self._thread.start()
 
@@ -126,7 +125,7 @@ class ServedPhysics:
         LOG.info("physics: %s", self.summary())
 
     def _run(self) -> None:
-        while not self._stop.wait(CYCLE if self._guarding or self.lockstep else POLL_S):
+        while not self._stop.wait(CYCLE if self._guarding else POLL_S):
             try:
                 self.catch_up()
             except Exception:  # noqa: BLE001 - the controller stopping ends the feed quietly
@@ -152,6 +151,7 @@ class ServedPhysics:
             self.seconds += spent
             self.cpu_seconds += time.thread_time() - cpu
             self.costs.append(spent / len(rows))
+            self._last_take = len(rows)
             self.most_behind = max(self.most_behind, len(rows))
         for failure, cycle in failures:
             self._failed(failure, cycle)
@@ -273,7 +273,16 @@ class ServedPhysics:
         """The guarded place in the RSI driver's loop (``DriverNode.guarded_place``), the
         physics stepping and sensing every cycle the controller applies meanwhile; a contact
         failure the physics finds stops it (the fault is its cause)."""
+        wire = self.driver.sensor_wire
+        for _ in range(CATCH_UP_TAKES):  # first near the controller, which still runs free
+            with self._lock:
+                self._last_take = 0
+                self.catch_up()
+            if self._last_take <= CATCH_UP_CYCLES:
+                break
         with self._lock:
+            if wire is not None:  # from here the force loop never reads a stale force
+                wire.lockstep(True)
             self.catch_up()
             self._pieces, self.physics.phase = [], "place"
             self._motion_first = self._seen
@@ -281,15 +290,14 @@ class ServedPhysics:
             self._moving = pending is None
             self._guarding = pending is None
         if pending is not None:
+            if wire is not None:
+                wire.lockstep(False)
             return GuardResult(FAULTED, pending.cause, stop_reason(pending))
-        wire = self.driver.sensor_wire
-        if wire is not None:  # the force loop never reads a force older than the world
-            wire.lockstep(True)
         try:
             result = self.driver.guarded_place(guard, approval, on_cycle)
         finally:
             if wire is not None:
-                wire.lockstep(self.lockstep)
+                wire.lockstep(False)
             with self._lock:
                 self.catch_up()
                 self._moving = self._guarding = False
