@@ -1,22 +1,30 @@
 """rosbridge server: hrcc against a bare ``websockets`` relay, side by side in one run.
 
-    .venv/bin/python benchmarks/bridge.py [--messages 20000] [--seconds 10] [--payload-mb 50]
+    .venv/bin/python benchmarks/bridge.py [--messages 20000] [--seconds 5] [--payload-mb 50]
     .venv/bin/python benchmarks/bridge.py --quick
 
 Each server runs in its own child process (one asyncio loop, as in production); the clients run
-in this process, identical for both servers, so the ratio compares the servers alone.
+in this process, identical for both servers, so the ratio compares the servers alone. hrcc runs
+with its default rate limits; its clients authenticate with the run's credential (as the GUI,
+the Rhino client and compas_fab do), so the limits, which are for unknown clients, leave them
+alone. Only the frame size limits are raised (64 MiB) for the 50 MB payload of part 3.
 
 1. throughput: one WebSocket publisher sends N 100-byte std_msgs/String ``publish`` frames as
    fast as it can, one subscriber counts them; messages/s from the first send to the last
    receipt. The relay forwards each frame unchanged to every other client (the least any
-   server can do). Aim (issue 3): hrcc >= 0.8x the relay.
+   server can do). Aim (issue 29): hrcc >= 1.0x the relay, no frame lost. Also: the subscriber
+   with the default queue_length (100) under a publisher that keeps at most 200 frames
+   unanswered (what it lost, and what the server told it), and an unknown (unauthenticated)
+   publisher, which the default limits cap at 1,000 frames/s.
 2. latency: a 250 Hz sensor_msgs/JointState stream to 4 subscribers; one-way latency from the
    publisher's CLOCK_MONOTONIC stamp (shared by processes on one machine) to each receipt.
    Published by a WebSocket client through hrcc and through the relay, and by a thread inside
-   the hrcc server (as the RSI driver publishes /joint_states). Aim: p99 <= 2 ms.
+   the hrcc server (as the RSI driver publishes /joint_states). Aim (issue 29): p99 <= 1 ms.
 3. a 50 MB BIM payload: a ``call_service`` whose args carry 50 MB of text, sent in rosbridge
    ``fragment`` frames of --fragment-kb, until the in-process service answers; also as one
    frame, and the same fragment frames through the relay to a receiver (bytes moved only).
+
+Every wait is bounded: a part that does not get everything it waits for says what arrived.
 """
 
 from __future__ import annotations
@@ -30,20 +38,26 @@ import sys
 import threading
 import time
 from collections.abc import Awaitable, Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import orjson
+from hrcc.credential import auth_message
 from rich.console import Console
 from rich.table import Table
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.asyncio.server import ServerConnection, broadcast, serve
 
 STRING_TOPIC = "/chatter"
-JOINT_TOPIC = "/joint_states"
+JOINT_TOPIC = "/bench/joint_states"  # /joint_states is the server's own: no client may publish it
 JOINT_NAMES = ["joint_e1"] + [f"joint_a{i}" for i in range(1, 7)]
 LOAD_SERVICE = "/hrcc/load_bim"
 MIB = 1024 * 1024
 PUBLISH_BATCH = 50  # frames per socket write from the throughput publisher
+IDLE_S = 5.0  # a receiver that got nothing for this long stops waiting and reports
+QUEUE_LENGTH = 10_000  # what a reliable subscriber asks for (the server's max_queue_length)
+WINDOW = 200  # frames the windowed publisher keeps unanswered at most
+UNKNOWN_MESSAGES = 5000  # the unknown publisher: its 2 s burst (2,000), then 3 s at 1,000/s
 
 
 # ------------------------------------------------------------------------ child: the servers
@@ -75,10 +89,9 @@ async def run_hrcc(rate_hz: float) -> None:
     from hrcc_server.app import ServerApp
     from hrcc_server.bridge import BridgeConfig
 
-    # the server's own speed: the per-client rate limits (1000 frames/s, 32 MiB/s by default)
-    # would cap the single publisher and the 50 MB payloads
-    app = ServerApp(BridgeConfig(port=0, subscriber_queue_length=100_000,
-                                 rate_limit_messages=0, rate_limit_bytes=0))
+    # the default limits, but frames (and fragments) large enough for part 3's 50 MB payload
+    app = ServerApp(BridgeConfig(port=0, max_message_bytes=64 * MIB,
+                                 max_reassembled_bytes=64 * MIB))
     await app.start()
     bus = app.bus
     bus.advertise_service(LOAD_SERVICE, "hrcc_msgs/srv/LoadBim",
@@ -100,7 +113,7 @@ async def run_hrcc(rate_hz: float) -> None:
         return {}
 
     bus.advertise_service("/bench/start_stream", "std_srvs/Trigger", start_stream)
-    print("ready", app.port, flush=True)
+    print("ready", app.port, app.bridge.secret, flush=True)
     await asyncio.get_running_loop().create_future()
 
 
@@ -121,7 +134,7 @@ def publish_frame(topic: str, msg: dict) -> bytes:
 
 
 class Child:
-    """A server in a child process; ``port`` once it said ``ready``."""
+    """A server in a child process; ``url`` (and hrcc's run ``secret``) once it said ready."""
 
     def __init__(self, role: str, rate_hz: float) -> None:
         self.process = subprocess.Popen(
@@ -133,30 +146,53 @@ class Child:
             self.process.kill()
             raise SystemExit(f"the {role} server did not start: {line}")
         self.url = f"ws://127.0.0.1:{line[1]}"
+        self.secret = line[2] if len(line) > 2 else None
 
     def stop(self) -> None:
         self.process.terminate()
         self.process.wait(10)
 
 
-async def open_client(url: str) -> ClientConnection:
-    return await connect(url, max_size=None, compression=None, max_queue=None)
+class Peer:
+    """How the clients of one run reach one server: hrcc's with its credential, or not."""
+
+    def __init__(self, url: str, hrcc: bool, secret: str | None = None) -> None:
+        self.url, self.hrcc, self.secret = url, hrcc, secret
+
+    def anonymous(self) -> Peer:
+        return Peer(self.url, self.hrcc)
+
+
+async def open_client(peer: Peer) -> ClientConnection:
+    """A connection; to hrcc it asks for warnings (``status``) and authenticates if it can."""
+    ws = await connect(peer.url, max_size=None, compression=None, max_queue=None)
+    if peer.hrcc:
+        if peer.secret:
+            await ws.send(json.dumps(auth_message(peer.secret, "bench@localhost", "127.0.0.1")))
+        await ws.send(json.dumps({"op": "set_level", "level": "warning"}))
+    return ws
 
 
 async def round_trip(ws: ClientConnection, call_id: str) -> dict:
-    """Call get_time and wait for its answer: everything sent before has been handled."""
+    """Call get_time and wait for its answer: everything sent before has been handled. A
+    status the server sent meanwhile (a refused subscribe) ends the benchmark, named."""
     await ws.send(json.dumps({"op": "call_service", "service": "/rosapi/get_time",
                               "id": call_id}))
     while True:
-        reply = orjson.loads(await ws.recv())
+        reply = orjson.loads(await asyncio.wait_for(ws.recv(), 30))
+        if reply.get("op") == "status" and reply.get("level") == "error":
+            raise SystemExit(f"the server refused a request: {reply.get('msg')}")
         if reply.get("id") == call_id:
             return reply
 
 
-async def subscribe(ws: ClientConnection, topic: str, msg_type: str, hrcc: bool) -> None:
+async def subscribe(ws: ClientConnection, topic: str, msg_type: str, hrcc: bool,
+                    queue_length: int | None = QUEUE_LENGTH) -> None:
     if hrcc:
-        await ws.send(json.dumps({"op": "subscribe", "topic": topic, "type": msg_type,
-                                  "queue_length": 100_000}))
+        request = {"op": "subscribe", "topic": topic, "type": msg_type}
+        if queue_length is not None:
+            request["queue_length"] = queue_length
+        await ws.send(json.dumps(request))
         await round_trip(ws, "sub")
 
 
@@ -174,18 +210,41 @@ async def send_batch(websocket: ClientConnection, frame: bytes, count: int) -> N
             websocket.protocol.send_text(frame)
 
 
-async def throughput(url: str, hrcc: bool, count: int) -> float:
-    subscriber, publisher = await open_client(url), await open_client(url)
-    await subscribe(subscriber, STRING_TOPIC, "std_msgs/msg/String", hrcc)
-    await advertise(publisher, STRING_TOPIC, "std_msgs/msg/String", hrcc)
+@dataclass
+class Stream:
+    """What one throughput run saw: rate, frames sent and received, the server's notices."""
+
+    rate: float
+    sent: int
+    received: int
+    notices: list[str] = field(default_factory=list)
+
+    @property
+    def lost(self) -> int:
+        return self.sent - self.received
+
+
+async def throughput(peer: Peer, count: int, queue_length: int | None = QUEUE_LENGTH,
+                     window: int | None = None, publisher_peer: Peer | None = None) -> Stream:
+    """One publisher -> one subscriber; ``window``: at most that many frames unanswered."""
+    subscriber = await open_client(peer)
+    publisher = await open_client(publisher_peer or peer)
+    await subscribe(subscriber, STRING_TOPIC, "std_msgs/msg/String", peer.hrcc, queue_length)
+    await advertise(publisher, STRING_TOPIC, "std_msgs/msg/String", peer.hrcc)
     frame = publish_frame(STRING_TOPIC, {"data": "x" * 100})
-    done = asyncio.Event()
-    received = 0
+    done, progress = asyncio.Event(), asyncio.Event()
+    received, last = 0, time.perf_counter()
+    notices: list[str] = []
 
     async def receive() -> None:
-        nonlocal received
-        async for _ in subscriber:
+        nonlocal received, last
+        async for text in subscriber:
+            if text.startswith('{"op":"status"'):
+                notices.append(orjson.loads(text)["msg"])
+                continue
             received += 1
+            last = time.perf_counter()
+            progress.set()
             if received == count:
                 done.set()
                 return
@@ -193,50 +252,73 @@ async def throughput(url: str, hrcc: bool, count: int) -> float:
     reader = asyncio.create_task(receive())
     started = time.perf_counter()
     for start in range(0, count, PUBLISH_BATCH):
-        await send_batch(publisher, frame, min(PUBLISH_BATCH, count - start))
-    await asyncio.wait_for(done.wait(), 120)
-    elapsed = time.perf_counter() - started
+        batch = min(PUBLISH_BATCH, count - start)
+        while window is not None and start + batch - received > window and not reader.done():
+            progress.clear()
+            try:
+                await asyncio.wait_for(progress.wait(), IDLE_S)
+            except asyncio.TimeoutError:
+                break
+        await send_batch(publisher, frame, batch)
+    while not done.is_set() and time.perf_counter() - last < IDLE_S:  # bounded: idle time
+        try:
+            await asyncio.wait_for(done.wait(), IDLE_S)
+        except asyncio.TimeoutError:
+            pass
+    elapsed = (time.perf_counter() if done.is_set() else last) - started
     reader.cancel()
+    if peer.hrcc:  # notices the server sent after the last frame
+        try:
+            await round_trip(subscriber, "notices")
+        except (SystemExit, asyncio.TimeoutError):
+            pass
     await asyncio.gather(publisher.close(), subscriber.close())
-    return count / elapsed
+    return Stream(received / elapsed if elapsed > 0 else 0.0, count, received, notices)
 
 
-async def latency(url: str, hrcc: bool, seconds: float, rate_hz: float, subscribers: int,
-                  in_process: bool) -> list[float]:
-    """One-way latencies in ms of every message at every subscriber."""
+async def latency(peer: Peer, seconds: float, rate_hz: float, subscribers: int,
+                  in_process: bool) -> tuple[list[float], int]:
+    """One-way latencies in ms of every message at every subscriber, and how many were due."""
     count = int(seconds * rate_hz)
-    clients = [await open_client(url) for _ in range(subscribers)]
+    clients = [await open_client(peer) for _ in range(subscribers)]
     for client in clients:
-        await subscribe(client, JOINT_TOPIC, "sensor_msgs/msg/JointState", hrcc)
+        await subscribe(client, JOINT_TOPIC, "sensor_msgs/msg/JointState", peer.hrcc)
     samples: list[float] = []
 
     async def receive(client: ClientConnection) -> None:
-        for _ in range(count):
+        got = 0
+        while got < count:
             frame = await client.recv(decode=False)
             now = time.monotonic_ns()
-            stamp = orjson.loads(frame)["msg"]["header"]["stamp"]
+            message = orjson.loads(frame)
+            if message.get("op") != "publish":
+                continue
+            stamp = message["msg"]["header"]["stamp"]
             samples.append((now - stamp["sec"] * 1_000_000_000 - stamp["nanosec"]) / 1e6)
+            got += 1
 
     readers = [asyncio.create_task(receive(c)) for c in clients]
     if in_process:
-        control = await open_client(url)
+        control = await open_client(peer)
         await control.send(json.dumps({"op": "call_service", "service": "/bench/start_stream",
                                        "args": {"count": count}, "id": "go"}))
-        await asyncio.wait_for(asyncio.gather(*readers), seconds + 30)
+        await asyncio.wait(readers, timeout=seconds + 30)
         await control.close()
     else:
-        publisher = await open_client(url)
-        await advertise(publisher, JOINT_TOPIC, "sensor_msgs/msg/JointState", hrcc)
+        publisher = await open_client(peer)
+        await advertise(publisher, JOINT_TOPIC, "sensor_msgs/msg/JointState", peer.hrcc)
         period = 1.0 / rate_hz
         next_time = time.monotonic()
         for seq in range(count):
             await publisher.send(publish_frame(JOINT_TOPIC, joint_state(seq)), text=True)
             next_time += period
             await asyncio.sleep(max(0.0, next_time - time.monotonic()))
-        await asyncio.wait_for(asyncio.gather(*readers), 30)
+        await asyncio.wait(readers, timeout=30)
         await publisher.close()
+    for reader in readers:
+        reader.cancel()
     await asyncio.gather(*(c.close() for c in clients))
-    return samples
+    return samples, count * subscribers
 
 
 def bim_call(payload_mb: float) -> bytes:
@@ -253,24 +335,30 @@ def fragment_frames(text: bytes, fragment_bytes: int) -> list[str]:
             for num, piece in enumerate(pieces)]
 
 
-async def push_to_hrcc(url: str, frames: list[str]) -> float:
-    client = await open_client(url)
+async def push_to_hrcc(peer: Peer, frames: list[str], timeout: float) -> float | None:
+    """Seconds until the service answered; None when it did not within ``timeout``."""
+    client = await open_client(peer)
     started = time.perf_counter()
-    for frame in frames:
-        await client.send(frame)
-    while True:
-        reply = orjson.loads(await client.recv())
-        if reply.get("id") == "bim":
-            break
+    try:
+        async with asyncio.timeout(timeout):
+            for frame in frames:
+                await client.send(frame)
+            while True:
+                reply = orjson.loads(await client.recv())
+                if reply.get("id") == "bim":
+                    break
+    except asyncio.TimeoutError:
+        return None
+    finally:
+        await client.close()
     elapsed = time.perf_counter() - started
-    await client.close()
     if not reply.get("result"):
         raise SystemExit(f"the BIM push failed: {reply.get('values')}")
     return elapsed
 
 
-async def push_through_relay(url: str, frames: list[str]) -> float:
-    receiver, sender = await open_client(url), await open_client(url)
+async def push_through_relay(peer: Peer, frames: list[str], timeout: float) -> float | None:
+    receiver, sender = await open_client(peer), await open_client(peer)
     started = time.perf_counter()
 
     async def receive_all() -> None:
@@ -278,12 +366,17 @@ async def push_through_relay(url: str, frames: list[str]) -> float:
             await receiver.recv(decode=False)
 
     reader = asyncio.create_task(receive_all())
-    for frame in frames:
-        await sender.send(frame)
-    await reader
-    elapsed = time.perf_counter() - started
-    await asyncio.gather(sender.close(), receiver.close())
-    return elapsed
+    try:
+        async with asyncio.timeout(timeout):
+            for frame in frames:
+                await sender.send(frame)
+            await reader
+    except asyncio.TimeoutError:
+        return None
+    finally:
+        reader.cancel()
+        await asyncio.gather(sender.close(), receiver.close())
+    return time.perf_counter() - started
 
 
 # ----------------------------------------------------------------------------------- report
@@ -298,63 +391,96 @@ async def measure(args: argparse.Namespace, console: Console) -> None:
     hrcc, relay = Child("hrcc", args.rate), Child("relay", args.rate)
     try:
         for part in args.parts.split(","):
-            await PARTS[part](args, console, hrcc.url, relay.url)
+            await PARTS[part](args, console, Peer(hrcc.url, True, hrcc.secret),
+                              Peer(relay.url, False))
     finally:
         hrcc.stop()
         relay.stop()
 
 
-async def best_of(repeat: int, run: Callable[[], Awaitable[float]], better=max) -> float:
-    return better([await run() for _ in range(repeat)])
+async def best_of(repeat: int, run: Callable[[], Awaitable[float | None]],
+                  better=max) -> float | None:
+    results = [result for _ in range(repeat) if (result := await run()) is not None]
+    return better(results) if results else None
 
 
-async def report_throughput(args, console, hrcc_url: str, relay_url: str) -> None:
-    rates = {"relay": [], "hrcc": []}
+def arrived(stream: Stream) -> str:
+    return f"{stream.received:,} of {stream.sent:,}" + (f" ({stream.lost:,} lost)"
+                                                        if stream.lost else "")
+
+
+async def report_throughput(args, console, hrcc: Peer, relay: Peer) -> None:
+    runs: dict[str, list[Stream]] = {"relay": [], "hrcc": []}
     for _ in range(args.repeat):  # interleaved, so both see the same machine load
-        rates["relay"].append(await throughput(relay_url, False, args.messages))
-        rates["hrcc"].append(await throughput(hrcc_url, True, args.messages))
-    relay_rate, hrcc_rate = max(rates["relay"]), max(rates["hrcc"])
-    table = Table(title=f"1. throughput: {args.messages} x 100-byte std_msgs/String, "
-                  f"1 publisher -> 1 subscriber (best of {args.repeat})")
-    for column in ("server", "msgs/s", "ratio vs relay"):
+        runs["relay"].append(await throughput(relay, args.messages))
+        runs["hrcc"].append(await throughput(hrcc, args.messages))
+    relay_best = max(runs["relay"], key=lambda run: run.rate)
+    hrcc_best = max(runs["hrcc"], key=lambda run: run.rate)
+    windowed = await throughput(hrcc, args.messages, queue_length=None, window=WINDOW)
+    unknown = await throughput(hrcc, UNKNOWN_MESSAGES,
+                               publisher_peer=hrcc.anonymous())
+    table = Table(title=f"1. throughput: 100-byte std_msgs/String, 1 publisher -> 1 subscriber "
+                  f"(best of {args.repeat} for the first two rows)")
+    for column in ("server, clients", "msgs/s", "ratio vs relay", "arrived", "told"):
         table.add_column(column, justify="right")
-    table.add_row("bare websockets relay", f"{relay_rate:,.0f}", "1.00")
-    table.add_row("hrcc", f"{hrcc_rate:,.0f}", f"{hrcc_rate / relay_rate:.2f}")
+    hrcc_lost = max(run.lost for run in runs["hrcc"])
+    table.add_row("bare websockets relay", f"{relay_best.rate:,.0f}", "1.00",
+                  arrived(relay_best), "")
+    table.add_row(f"hrcc, credentialed, queue_length {QUEUE_LENGTH:,}",
+                  f"{hrcc_best.rate:,.0f}", f"{hrcc_best.rate / relay_best.rate:.2f}",
+                  arrived(hrcc_best) + (f"; worst run lost {hrcc_lost:,}" if hrcc_lost else ""),
+                  str(sum(len(run.notices) for run in runs["hrcc"])))
+    table.add_row(f"hrcc, default queue_length, <= {WINDOW} unanswered",
+                  f"{windowed.rate:,.0f}", f"{windowed.rate / relay_best.rate:.2f}",
+                  arrived(windowed), str(len(windowed.notices)))
+    table.add_row("hrcc, unknown publisher (default rate limits)", f"{unknown.rate:,.0f}",
+                  f"{unknown.rate / relay_best.rate:.2f}", arrived(unknown),
+                  str(len(unknown.notices)))
     console.print(table)
+    for notice in (windowed.notices + hrcc_best.notices)[:2]:
+        console.print(f"  the server told a subscriber: {notice}")
 
 
-async def report_latency(args, console, hrcc_url: str, relay_url: str) -> None:
+async def report_latency(args, console, hrcc: Peer, relay: Peer) -> None:
     table = Table(title=f"2. one-way latency: {args.rate:g} Hz sensor_msgs/JointState to "
                   f"{args.subscribers} subscribers, {args.seconds:g} s per run (the run with "
                   f"the lowest p99 of {args.repeat}, rounds interleaved)")
     for column in ("path", "samples", "p50 ms", "p99 ms", "max ms", "p99 ratio vs relay"):
         table.add_column(column, justify="right")
-    runs = [("bare websockets relay (ws publisher)", relay_url, False, False),
-            ("hrcc (ws publisher)", hrcc_url, True, False),
-            ("hrcc (in-process driver thread)", hrcc_url, True, True)]
-    best: dict[str, list[float]] = {}
+    runs = [("bare websockets relay (ws publisher)", relay, False),
+            ("hrcc (ws publisher)", hrcc, False),
+            ("hrcc (in-process driver thread)", hrcc, True)]
+    best: dict[str, tuple[list[float], int]] = {}
     for _ in range(args.repeat):  # interleaved, so every path sees the same machine load
-        for label, url, is_hrcc, in_process in runs:
-            samples = await latency(url, is_hrcc, args.seconds, args.rate, args.subscribers,
-                                    in_process)
-            if label not in best or percentile(samples, 0.99) < percentile(best[label], 0.99):
-                best[label] = samples
-    relay_p99 = percentile(best[runs[0][0]], 0.99)
+        for label, peer, in_process in runs:
+            samples, due = await latency(peer, args.seconds, args.rate, args.subscribers,
+                                         in_process)
+            if not samples:
+                continue
+            if label not in best or percentile(samples, 0.99) < percentile(best[label][0],
+                                                                            0.99):
+                best[label] = samples, due
+    relay_p99 = percentile(best[runs[0][0]][0], 0.99) if runs[0][0] in best else None
     for label, *_ in runs:
-        samples = best[label]
+        if label not in best:
+            table.add_row(label, "none arrived", "", "", "", "")
+            continue
+        samples, due = best[label]
         p99 = percentile(samples, 0.99)
-        table.add_row(label, str(len(samples)), f"{statistics.median(samples):.3f}",
-                      f"{p99:.3f}", f"{max(samples):.3f}", f"{p99 / relay_p99:.2f}")
+        count = str(len(samples)) + ("" if len(samples) == due else f" of {due}")
+        table.add_row(label, count, f"{statistics.median(samples):.3f}", f"{p99:.3f}",
+                      f"{max(samples):.3f}", f"{p99 / relay_p99:.2f}" if relay_p99 else "")
     console.print(table)
 
 
-async def report_payload(args, console, hrcc_url: str, relay_url: str) -> None:
+async def report_payload(args, console, hrcc: Peer, relay: Peer) -> None:
     text = bim_call(args.payload_mb)
     frames = fragment_frames(text, args.fragment_kb * 1024)
     one_frame = [text.decode()]
-    relay_s = await best_of(args.repeat, lambda: push_through_relay(relay_url, frames), min)
-    fragmented_s = await best_of(args.repeat, lambda: push_to_hrcc(hrcc_url, frames), min)
-    single_s = await best_of(args.repeat, lambda: push_to_hrcc(hrcc_url, one_frame), min)
+    timeout = 30 + args.payload_mb  # s: far beyond the 0.5 s it takes on this machine
+    relay_s = await best_of(args.repeat, lambda: push_through_relay(relay, frames, timeout), min)
+    fragmented_s = await best_of(args.repeat, lambda: push_to_hrcc(hrcc, frames, timeout), min)
+    single_s = await best_of(args.repeat, lambda: push_to_hrcc(hrcc, one_frame, timeout), min)
     table = Table(title=f"3. a {args.payload_mb:g} MB BIM payload to an in-process service "
                   f"(best of {args.repeat})")
     for column in ("how", "frames", "seconds", "MB/s", "ratio vs relay"):
@@ -366,8 +492,11 @@ async def report_payload(args, console, hrcc_url: str, relay_url: str) -> None:
          fragmented_s),
         ("hrcc, one frame + answered", 1, single_s),
     ):
+        if seconds is None:
+            table.add_row(label, str(count), f"no answer in {timeout:g} s", "", "")
+            continue
         table.add_row(label, str(count), f"{seconds:.3f}", f"{megabytes / seconds:,.0f}",
-                      f"{seconds / relay_s:.2f}")
+                      f"{seconds / relay_s:.2f}" if relay_s else "")
     console.print(table)
 
 

@@ -310,3 +310,39 @@ def test_the_rate_limiter_lets_a_burst_through_then_paces_and_forgives_a_finishe
     assert limiter.over_messages_since is None and limiter.throttled
     unlimited = RateLimiter(0.0, 0.0, 1.0)
     assert not unlimited.active
+
+
+@pytest.mark.parametrize("limit_credentialed", [False, True])
+def test_the_rate_limits_hold_back_unknown_clients_not_credentialed_ones(limit_credentialed):
+    """The driver, the GUI and compas_fab hold the credential: a stream of theirs is not
+    what the limits are for (unless rate_limit_credentialed says so)."""
+    config = BridgeConfig(port=0, auth_secret=SECRET, observers=True,
+                          rate_limit_messages=100.0, rate_limit_burst=0.5,
+                          rate_limit_close_after=60.0,
+                          rate_limit_credentialed=limit_credentialed)
+    frames = 250  # 2.5 s of the limit; 0.5 s of it at once
+    with running_server(config) as server:
+        received = listen(server, "/stream", "std_msgs/String")
+        server.call(lambda: server.app.bus.advertise("/stream", "std_msgs/String"))
+        seconds = {}
+        for who in ("credentialed", "observer"):
+            client = RawClient(server.app.url)
+            if who == "credentialed":
+                client.send(auth_message(SECRET, "compas_fab@bench", "127.0.0.1"))
+            client.send({"op": "set_level", "level": "warning"})
+            before = len(received)
+            started = time.monotonic()
+            for seq in range(frames):
+                client.send({"op": "publish", "topic": "/stream", "msg": {"data": str(seq)}})
+            assert client.call("/rosapi/get_time", call_id=who, timeout=10)["result"] is True
+            seconds[who] = time.monotonic() - started
+            assert len(received) - before == frames  # throttled or not, nothing is dropped
+            throttled = any("throttled" in m["msg"] for m in client.backlog
+                            if m.get("op") == "status")
+            assert throttled == (who == "observer" or limit_credentialed), (who, client.backlog)
+            client.close()
+    assert seconds["observer"] > 1.5, seconds  # (250 - 50) frames at 100/s
+    if limit_credentialed:
+        assert seconds["credentialed"] > 1.5, seconds
+    else:  # taken as fast as it sends (some 50 ms here), not paced at 100/s
+        assert seconds["credentialed"] < seconds["observer"] / 2, seconds

@@ -72,6 +72,8 @@ class BridgeConfig(ConfigModel):
     rate_limit_bytes: Rate = 32.0 * MIB  # bytes/s
     rate_limit_burst: Seconds = 2.0  # s of traffic at the limits a client may send at once
     rate_limit_close_after: Seconds = 10.0  # s over the frame rate before the client is closed
+    # the limits hold back unknown clients; credentialed and trusted ones only with this on
+    rate_limit_credentialed: bool = False
     protected_topics: Globs = PROTECTED_TOPICS  # publish/advertise: trusted clients only
     protected_services: Globs = []  # services and actions: call/offer by trusted clients only
     trusted_clients: Globs = []  # rosauth client names (globs), e.g. ["gui@*"]; needs auth

@@ -227,7 +227,7 @@ class BridgeServer:
         later); close it when it has stayed over its frame rate for ``rate_limit_close_after``.
         """
         limiter = session.rate_limiter
-        if not limiter.active:
+        if not limiter.active or self.unlimited(session.peer):
             return True
         now = asyncio.get_running_loop().time()
         was_throttled = limiter.throttled
@@ -247,6 +247,14 @@ class BridgeServer:
                            f"({_limits(config)}); its messages are read more slowly")
         await asyncio.sleep(wait)
         return True
+
+    def unlimited(self, peer: Peer) -> bool:
+        """The rate limits are for unknown clients: one holding the credential (the GUI, the
+        Rhino client, compas_fab with the run credential) or on the trust lists is not held
+        back, unless ``rate_limit_credentialed`` says so."""
+        if self.config.rate_limit_credentialed:
+            return False
+        return peer.credentialed or (self.trust.active and self.trust.trusts(peer))
 
     async def _refuse(self, session: ClientSession, reason: str) -> bool:
         LOG.warning("%s refused: %s", session.name, reason)

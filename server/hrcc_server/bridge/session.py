@@ -8,12 +8,13 @@ import logging
 import re
 import time
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from websockets.exceptions import ConnectionClosed
 from websockets.frames import Opcode
+from websockets.protocol import State
 
 from . import encoding
 from .access import Peer, RateLimiter
@@ -39,6 +40,10 @@ STATUS_LEVELS = {"info": 0, "warning": 1, "error": 2, "none": 3}
 Frames = tuple[tuple[bytes, ...], bool]
 
 BATCH_BYTES = 256 * 1024  # frames handed to the socket per write, at most (about)
+# A socket whose write buffer holds less than this takes a full outbox at once, rather than
+# the outbox dropping messages because the writer task has not had its turn yet
+FLUSH_BELOW = 64 * 1024
+DROP_NOTICE_S = 1.0  # a client losing messages is told at most this often (with the counts)
 _AUTH_OP = re.compile(rb'"op"\s*:\s*"auth"')
 MAX_AUTH_CHARS = 4096  # an auth message is ~300 bytes; its op is looked for this far
 
@@ -71,15 +76,22 @@ class Outbox:
     return False (the client does not read: the session closes it).
     """
 
-    def __init__(self, limit: int | None = None) -> None:
+    def __init__(self, limit: int | None = None,
+                 flush: Callable[[], None] | None = None,
+                 on_drop: Callable[[], None] | None = None) -> None:
         self.control: deque[bytes | Frames] = deque()
         self.topic_queues: dict[str, deque[bytes | Frames]] = {}
         self.order: deque[str] = deque()  # one entry per queued topic message, oldest first
         self.wake = asyncio.Event()
         self.dropped = 0
+        self.drops: dict[str, int] = {}  # topic -> dropped since the client was last told
         self.limit = limit
         self.control_bytes = 0
         self.topic_bytes = 0
+        # ``flush`` writes what waits to the socket at once if the socket takes it: called
+        # before anything is dropped, so only a client whose socket is backed up loses any
+        self.flush = flush
+        self.on_drop = on_drop  # told after each drop (the session tells the client)
 
     def put_control(self, item: bytes | Frames) -> bool:
         """Queue ``item``; False (and nothing queued) when the replies already fill the limit."""
@@ -97,8 +109,11 @@ class Outbox:
             if queue is not None and queue_length < len(queue):
                 self.topic_bytes -= sum(_size(old) for old in list(queue)[:-queue_length])
             queue = self.topic_queues[topic] = deque(queue or (), maxlen=queue_length)
+        if len(queue) == queue_length and self.flush is not None:
+            self.flush()
         if len(queue) == queue_length:
-            self.dropped += 1  # the oldest leaves; its place in `order` serves the newest
+            # the oldest leaves; its place in `order` serves the newest
+            self._count_drop(topic)
             self.topic_bytes -= _size(queue[0])
         else:
             self.order.append(topic)
@@ -107,18 +122,30 @@ class Outbox:
         self._drop_topics()
         self.wake.set()
 
+    def _count_drop(self, topic: str) -> None:
+        self.dropped += 1
+        self.drops[topic] = self.drops.get(topic, 0) + 1
+        if self.on_drop is not None:
+            self.on_drop()
+
+    def _over(self) -> bool:
+        return self.limit is not None and self.control_bytes + self.topic_bytes > self.limit
+
     def _drop_topics(self) -> None:
         """Over the byte limit: drop the oldest topic messages (never the newest of a topic)."""
-        if self.limit is None:
+        if not self._over():
             return
-        while self.control_bytes + self.topic_bytes > self.limit and self.order:
-            queue = self.topic_queues.get(self.order[0])
+        if self.flush is not None:
+            self.flush()
+        while self._over() and self.order:
+            topic = self.order[0]
+            queue = self.topic_queues.get(topic)
             if queue and len(queue) == 1 and len(self.order) == 1:
                 return  # the last one waiting: it is what the client subscribed for
             self.order.popleft()
             if queue:
                 self.topic_bytes -= _size(queue.popleft())
-                self.dropped += 1
+                self._count_drop(topic)
 
     def has_items(self) -> bool:
         return bool(self.control or self.order)
@@ -301,7 +328,11 @@ class ClientSession:
         self.fragment_bytes = 0
         self.rejected_fragments: dict[Any, float] = {}  # id -> loop time to forget it
         self.partial_text = ""
-        self.outbox = Outbox(config.max_outbox_bytes)
+        self.outbox = Outbox(config.max_outbox_bytes,
+                             self.flush_now if _can_batch(websocket) else None, self._note_drop)
+        self._drop_timer: asyncio.TimerHandle | None = None
+        self._drops_told_at = -DROP_NOTICE_S
+        self.dropped_told = 0  # topic messages dropped for this client that it was told of
         self.tasks: set[asyncio.Task] = set()
         self._request_ids = itertools.count(1)
         self._fragment_ids = itertools.count(1)
@@ -373,9 +404,18 @@ class ClientSession:
         LOG.warning("%s: closing the connection: %s", self.name, reason)
         self.close()
         self.outbox.clear()
-        task = asyncio.get_running_loop().create_task(self.websocket.close(1008, reason[:120]))
+        task = asyncio.get_running_loop().create_task(self._close_or_abort(reason[:120]))
         self.server.closing.add(task)
         task.add_done_callback(self.server.closing.discard)
+
+    async def _close_or_abort(self, reason: str) -> None:
+        """Close with 1008; a peer that reads nothing never takes the close frame from behind
+        its full socket, so after ``close_timeout`` the connection is cut."""
+        try:
+            await asyncio.wait_for(self.websocket.close(1008, reason),
+                                   self.server.config.close_timeout)
+        except asyncio.TimeoutError:
+            self.websocket.transport.abort()
 
     def encode(self, message: dict[str, Any], fragment_size: int | None, compression: str,
                text: bytes | None = None) -> bytes | Frames:
@@ -420,20 +460,64 @@ class ClientSession:
         state and waits for the socket to drain, so a slow client's backlog stays in its
         bounded outbox rather than in the transport.
         """
+        async with self.websocket.send_context():
+            self._hand_over()
+
+    def _hand_over(self) -> None:
+        """Frame what the outbox holds (up to BATCH_BYTES) and write it to the transport."""
         websocket, outbox = self.websocket, self.outbox
-        async with websocket.send_context():
-            protocol = websocket.protocol
-            budget = BATCH_BYTES
-            while budget > 0 and (item := outbox.pop()) is not None:
-                for frame, is_text in _frames_of(item):
-                    (protocol.send_text if is_text else protocol.send_binary)(frame)
-                    budget -= len(frame)
-            # websockets writes each frame to the socket separately (a system call each); join
-            # them. Only our frames are pending here: websockets flushes its own (pongs,
-            # close) at once, so no end-of-stream marker can be among them.
-            data = b"".join(protocol.data_to_send())
-            if data:
-                websocket.transport.write(data)
+        protocol = websocket.protocol
+        budget = BATCH_BYTES
+        while budget > 0 and (item := outbox.pop()) is not None:
+            for frame, is_text in _frames_of(item):
+                (protocol.send_text if is_text else protocol.send_binary)(frame)
+                budget -= len(frame)
+        # websockets writes each frame to the socket separately (a system call each); join
+        # them. Only our frames are pending here: websockets flushes its own (pongs,
+        # close) at once, so no end-of-stream marker can be among them.
+        data = b"".join(protocol.data_to_send())
+        if data:
+            websocket.transport.write(data)
+
+    def flush_now(self) -> None:
+        """Hand what waits to the socket at once, if the connection is open and its write
+        buffer nearly empty: a client that reads loses nothing because the writer task had
+        not had its turn (a publisher's burst is handled without a pause)."""
+        websocket = self.websocket
+        transport = websocket.transport
+        if self.closed or websocket.protocol.state is not State.OPEN or \
+                websocket.send_in_progress is not None or transport.is_closing() or \
+                transport.get_write_buffer_size() >= FLUSH_BELOW:
+            return
+        self._hand_over()
+
+    def _note_drop(self) -> None:
+        """A topic message was dropped for this client: tell it (and the log) soon, once for
+        all the drops of the next DROP_NOTICE_S."""
+        if self._drop_timer is not None or self.closed:
+            return
+        loop = asyncio.get_running_loop()
+        wait = max(0.0, self._drops_told_at + DROP_NOTICE_S - loop.time())
+        self._drop_timer = loop.call_later(wait, self._tell_drops)
+
+    def _tell_drops(self) -> None:
+        self._drop_timer = None
+        if self.closed:
+            return
+        self._drops_told_at = asyncio.get_running_loop().time()
+        drops, self.outbox.drops = self.outbox.drops, {}
+        config = self.server.config
+        for topic, count in drops.items():
+            self.dropped_told += count
+            subscription = self.subscriptions.get(topic)
+            queue_length = (subscription.merged.queue_length if subscription else 0) or \
+                config.subscriber_queue_length
+            self.report("warning", f"dropped {count} message(s) of {topic} for this client "
+                        f"({self.dropped_told} in all): it reads more slowly than they are "
+                        f"published and its queue was full (queue_length {queue_length}, "
+                        f"max_outbox_bytes {config.max_outbox_bytes}); the oldest went first. "
+                        f"Subscribe with a larger queue_length (at most max_queue_length "
+                        f"{config.max_queue_length}) or read faster")
 
     # ---- reporting
 
@@ -482,5 +566,7 @@ class ClientSession:
         for buffer in self.fragments.values():
             if buffer.timer:
                 buffer.timer.cancel()
+        if self._drop_timer is not None:
+            self._drop_timer.cancel()
         for task in self.tasks:
             task.cancel()
