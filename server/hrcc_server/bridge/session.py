@@ -44,6 +44,9 @@ BATCH_BYTES = 256 * 1024  # frames handed to the socket per write, at most (abou
 # the outbox dropping messages because the writer task has not had its turn yet
 FLUSH_BELOW = 64 * 1024
 DROP_NOTICE_S = 1.0  # a client losing messages is told at most this often (with the counts)
+# A topic message for a client idle this long goes to its socket at once (no wake-up of the
+# writer task: one loop turn less of latency); within a stream, frames are batched instead
+EAGER_GAP_S = 0.001
 _AUTH_OP = re.compile(rb'"op"\s*:\s*"auth"')
 MAX_AUTH_CHARS = 4096  # an auth message is ~300 bytes; its op is looked for this far
 
@@ -276,7 +279,7 @@ class ClientSubscription:
             item = session.encode(message, settings.fragment_size, settings.compression,
                                   published.frame)
         queue_length = settings.queue_length or session.server.config.subscriber_queue_length
-        session.outbox.put_topic(self.topic, item, queue_length)
+        session.send_topic(self.topic, item, queue_length)
 
 
 @dataclass
@@ -330,6 +333,8 @@ class ClientSession:
         self.partial_text = ""
         self.outbox = Outbox(config.max_outbox_bytes,
                              self.flush_now if _can_batch(websocket) else None, self._note_drop)
+        self.eager = _can_batch(websocket)
+        self.last_write = 0.0  # loop time of the last write to the socket
         self._drop_timer: asyncio.TimerHandle | None = None
         self._drops_told_at = -DROP_NOTICE_S
         self.dropped_told = 0  # topic messages dropped for this client that it was told of
@@ -463,33 +468,51 @@ class ClientSession:
         async with self.websocket.send_context():
             self._hand_over()
 
-    def _hand_over(self) -> None:
-        """Frame what the outbox holds (up to BATCH_BYTES) and write it to the transport."""
+    def _hand_over(self, first: bytes | Frames | None = None) -> None:
+        """Frame ``first`` and what the outbox holds (up to BATCH_BYTES) and write them to the
+        transport in one write."""
         websocket, outbox = self.websocket, self.outbox
         protocol = websocket.protocol
         budget = BATCH_BYTES
-        while budget > 0 and (item := outbox.pop()) is not None:
+        item = first
+        while item is not None or (budget > 0 and (item := outbox.pop()) is not None):
             for frame, is_text in _frames_of(item):
                 (protocol.send_text if is_text else protocol.send_binary)(frame)
                 budget -= len(frame)
+            item = None
         # websockets writes each frame to the socket separately (a system call each); join
         # them. Only our frames are pending here: websockets flushes its own (pongs,
         # close) at once, so no end-of-stream marker can be among them.
         data = b"".join(protocol.data_to_send())
         if data:
             websocket.transport.write(data)
+            self.last_write = websocket.loop.time()
+
+    def send_topic(self, topic: str, item: bytes | Frames, queue_length: int) -> None:
+        """Queue a topic message; to a client idle for EAGER_GAP_S with nothing waiting in
+        its outbox or its socket's buffer, write it at once (a sensor stream's latency)."""
+        websocket = self.websocket
+        if self.eager and not self.outbox.has_items() and \
+                websocket.loop.time() - self.last_write >= EAGER_GAP_S and self._writable(0):
+            self._hand_over(item)
+            return
+        self.outbox.put_topic(topic, item, queue_length)
+
+    def _writable(self, below: int) -> bool:
+        """The connection is open, and less than ``below`` bytes wait in its write buffer
+        (0: none at all, so a frame written now follows everything written before)."""
+        websocket = self.websocket
+        transport = websocket.transport
+        return not self.closed and websocket.protocol.state is State.OPEN and \
+            websocket.send_in_progress is None and not transport.is_closing() and \
+            transport.get_write_buffer_size() <= below
 
     def flush_now(self) -> None:
         """Hand what waits to the socket at once, if the connection is open and its write
         buffer nearly empty: a client that reads loses nothing because the writer task had
         not had its turn (a publisher's burst is handled without a pause)."""
-        websocket = self.websocket
-        transport = websocket.transport
-        if self.closed or websocket.protocol.state is not State.OPEN or \
-                websocket.send_in_progress is not None or transport.is_closing() or \
-                transport.get_write_buffer_size() >= FLUSH_BELOW:
-            return
-        self._hand_over()
+        if self._writable(FLUSH_BELOW):
+            self._hand_over()
 
     def _note_drop(self) -> None:
         """A topic message was dropped for this client: tell it (and the log) soon, once for
