@@ -191,8 +191,10 @@ def main() -> None:
     for during, totals, times, work in (
             ("plan_motion", remote_cpu, plan_times, "/plan_kinematic_path"),
             ("inverse_kinematics", ik_cpu, ik_times, "/compute_ik")):
-        count = sum(entry[0] for entry in times.values())
-        rest = sum(totals) - times.get(work, [0, 0.0, 0.0])[2]
+        count = len(totals) * 5  # compas_fab's calls per request
+        # the request's handler: on the loop (the quick one) and, when it must, in a thread
+        rest = sum(totals) - sum(entry[2] for name, entry in times.items()
+                                 if name.startswith(work))
         figure = (f"{rest / max(count, 1) * 1000:.3f} ms" if rest > 0 else
                   "n/a (within the noise of the idle rate subtracted)")
         Console().print(f"{during}: server CPU per call besides {work}'s handler, the bridge "

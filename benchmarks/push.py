@@ -96,7 +96,9 @@ def main() -> None:
     args = parser.parse_args()
     console = Console(width=120)
     node = BenchNode()
-    config = BridgeConfig(port=0, service_timeout=120.0)
+    # the bare call carries the whole model in one frame: 10,000 components are ~10 MB, over
+    # the default max_message_bytes (8 MiB), which would close the connection (1009)
+    config = BridgeConfig(port=0, service_timeout=120.0, max_message_bytes=64 * 2**20)
     table = Table("components", "chunks", "payload (MB)", "convert (s)", "bare call (s)",
                   "hrcc push (s)", "ratio", "push + twin (s)", "ratio",
                   title=f"push over loopback rosbridge (best of {args.repeat})")

@@ -84,6 +84,33 @@ def test_compute_ik_layout_and_its_error_codes(client, served):
     assert group["error_code"]["val"] == INVALID_GROUP_NAME
 
 
+def test_compute_ik_answers_on_the_loop_and_searches_in_a_thread_when_it_must(client, served):
+    from hrcc_server.moveit.node import QUICK, MoveItNode
+
+    node = next(n for n in served.app.nodes if isinstance(n, MoveItNode))
+    robot = served.robot
+    times = node.times
+
+    def solve(q) -> list[float]:
+        request = {"ik_request": {
+            "group_name": "manipulator", "robot_state": start_state(served),
+            "avoid_collisions": True, "pose_stamped": {"header": {"frame_id": "world"},
+                                                       "pose": pose(robot.fk(q))}}}
+        response = call(client, "/compute_ik", "GetPositionIK", request)
+        assert response["error_code"]["val"] == SUCCESS, response["error_code"]
+        solved = response["solution"]["joint_state"]["position"]
+        assert np.allclose(robot.fk(solved), robot.fk(q), atol=1e-4)
+        return solved
+
+    times.clear()
+    near = robot.home(2.25) + [0.0, 0.2, 0.1, -0.1, 0.1, 0.2, 0.1]
+    assert solve(near)[0] == pytest.approx(2.25)  # the quick solver keeps the seed's rail
+    assert set(times) == {"/compute_ik" + QUICK}  # no thread hop
+    far = robot.home(4.4)  # the rail must move 2.15 m: beyond what the quick solver tries
+    assert solve(far)[0] > 3.0
+    assert times["/compute_ik"][0] == 1  # the full search, in a worker thread
+
+
 def test_plan_kinematic_path_layout(client, served):
     q = served.robot.home(2.25)
     goal = q + [0.3, 0.2, 0.1, 0.0, 0.2, 0.2, 0.0]

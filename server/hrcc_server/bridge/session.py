@@ -391,7 +391,8 @@ class ClientSession:
 
     def send(self, message: dict[str, Any], fragment_size: int | None = None,
              compression: str = "none") -> None:
-        """Queue a control message (reply, feedback, status): never dropped."""
+        """Queue a control message (reply, feedback, status; never dropped), or write it at
+        once to an idle client (a call's round trip)."""
         if self.closed:
             return
         try:
@@ -399,7 +400,9 @@ class ClientSession:
         except (TypeError, ValueError) as exc:  # the ops refuse what cannot encode: a bug of ours
             LOG.error("%s: could not send a %s message: %s", self.name, message.get("op"), exc)
             return
-        if not self.outbox.put_control(item):
+        if self._idle():
+            self._hand_over(item)
+        elif not self.outbox.put_control(item):
             self._close_unread()
 
     def _close_unread(self) -> None:
@@ -489,14 +492,18 @@ class ClientSession:
             self.last_write = websocket.loop.time()
 
     def send_topic(self, topic: str, item: bytes | Frames, queue_length: int) -> None:
-        """Queue a topic message; to a client idle for EAGER_GAP_S with nothing waiting in
-        its outbox or its socket's buffer, write it at once (a sensor stream's latency)."""
-        websocket = self.websocket
-        if self.eager and not self.outbox.has_items() and \
-                websocket.loop.time() - self.last_write >= EAGER_GAP_S and self._writable(0):
+        """Queue a topic message, or write it at once to an idle client (:meth:`_idle`: a
+        sensor stream's latency, one loop turn less)."""
+        if self._idle():
             self._hand_over(item)
             return
         self.outbox.put_topic(topic, item, queue_length)
+
+    def _idle(self) -> bool:
+        """Nothing waits for this client (outbox, socket buffer) and nothing was written to it
+        for EAGER_GAP_S: a message may go to its socket at once."""
+        return self.eager and not self.outbox.has_items() and \
+            self.websocket.loop.time() - self.last_write >= EAGER_GAP_S and self._writable(0)
 
     def _writable(self, below: int) -> bool:
         """The connection is open, and less than ``below`` bytes wait in its write buffer

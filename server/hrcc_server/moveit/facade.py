@@ -27,12 +27,17 @@ class Facade:
     world: World = field(init=False)
     ik: InverseKinematics = field(init=False)  # /compute_ik: the first solution from the seed
     goal_ik: InverseKinematics = field(init=False)  # pose goals: the nearest of several
+    quick_ik: InverseKinematics = field(init=False)  # /compute_ik on the loop, first try
 
     def __post_init__(self) -> None:
         self.world = World(self.robot, self.twin_scene, self.current_q)
         # MoveIt's solvers answer the first solution they reach from the seed (compas_fab asks
         # again from random seeds for more): 25x faster here than searching for four.
         self.ik = InverseKinematics(self.robot, IKOptions(wanted_solutions=1))
+        # Tried first on the loop: from the seed with its rail position kept, few iterations
+        # (about 0.2 ms, 2 ms when it fails; 99 % of compas_fab's IK targets near the seed)
+        self.quick_ik = InverseKinematics(self.robot, IKOptions(
+            wanted_solutions=1, random_seeds=0, max_iterations=30))
         self.goal_ik = InverseKinematics(self.robot)
 
     @property

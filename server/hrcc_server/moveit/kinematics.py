@@ -37,6 +37,22 @@ def fk_failed(code: ErrorCode, message: str) -> Msg:
 
 
 def compute_ik(facade: Facade, request: Msg) -> Msg:
+    return _compute_ik(facade, request, quick=False)
+
+
+def compute_ik_quick(facade: Facade, request: Msg) -> Msg | None:
+    """``compute_ik`` by the quick solver (the seed's own rail position, a few iterations: at
+    most about 2 ms, so it may answer on the bridge's loop without a thread hop); None when it
+    finds no solution, and the full search runs in a worker thread."""
+    try:
+        return _compute_ik(facade, request, quick=True)
+    except MoveItError as exc:
+        if exc.code == ErrorCode.NO_IK_SOLUTION:
+            return None
+        raise
+
+
+def _compute_ik(facade: Facade, request: Msg, quick: bool) -> Msg:
     ik = request.get("ik_request")
     if not isinstance(ik, dict):
         raise MoveItError(ErrorCode.FAILURE, "ik_request must be a moveit_msgs/PositionIKRequest")
@@ -50,9 +66,14 @@ def compute_ik(facade: Facade, request: Msg) -> Msg:
     frame_id = (stamped.get("header") or {}).get("frame_id") or "world"
     target = facade.frame_to_world(seed, frame_id) @ matrix_from_pose(stamped.get("pose"))
     seconds(ik.get("timeout"), 0.0)  # hrcc's IK is bounded by its seeds, not a clock
+    rail_index = facade.robot.rail_index
     with facade.world.lock:
         accept = facade.world.collision_reason() if ik.get("avoid_collisions") else None
-        result = facade.ik.solve(target, seed, accept=accept)
+        if quick:
+            result = facade.quick_ik.solve(target, seed, accept=accept, rail=None if
+                                           rail_index is None else float(seed[rail_index]))
+        else:
+            result = facade.ik.solve(target, seed, accept=accept)
     if not result.ok:
         raise MoveItError(ErrorCode.NO_IK_SOLUTION, result.reason)
     return {"solution": robot_state(facade.joint_names, result.q), "error_code": error_code()}

@@ -36,33 +36,44 @@ def _get_scene_failed(code: ErrorCode, message: str) -> Msg:
     return {"scene": planning_scene.empty_scene("")}
 
 
-def capabilities() -> list[tuple[tuple[str, str], Handler, Failed, bool]]:
-    """(service name and type, handler, the response for a refused request, quick?). Quick
-    ones answer on the bus's loop when the scene is free (no thread hop: compas_fab calls
-    several before each plan); the others run in a worker thread."""
+def capabilities() -> list[tuple[tuple[str, str], Handler, Failed, Handler | None]]:
+    """(service name and type, handler, the response for a refused request, the quick
+    handler). The quick one answers on the bus's loop when the scene is free (no thread hop:
+    compas_fab calls several before each plan), or says None (not quickly: the handler then
+    runs in a worker thread); without one, the handler always runs in a worker thread."""
     return [
-        (kinematics.FK_SERVICE, kinematics.compute_fk, kinematics.fk_failed, True),
-        (kinematics.IK_SERVICE, kinematics.compute_ik, kinematics.ik_failed, False),
-        (motion.SERVICE, motion.plan_kinematic_path, motion.failed, False),
-        (cartesian.SERVICE, cartesian.compute_cartesian_path, cartesian.failed, False),
-        (validity.SERVICE, validity.check_state_validity, validity.failed, True),
-        (planning_scene.GET_SERVICE, planning_scene.get_planning_scene, _get_scene_failed, True),
+        (kinematics.FK_SERVICE, kinematics.compute_fk, kinematics.fk_failed,
+         kinematics.compute_fk),
+        (kinematics.IK_SERVICE, kinematics.compute_ik, kinematics.ik_failed,
+         kinematics.compute_ik_quick),
+        (motion.SERVICE, motion.plan_kinematic_path, motion.failed, None),
+        (cartesian.SERVICE, cartesian.compute_cartesian_path, cartesian.failed, None),
+        (validity.SERVICE, validity.check_state_validity, validity.failed,
+         validity.check_state_validity),
+        (planning_scene.GET_SERVICE, planning_scene.get_planning_scene, _get_scene_failed,
+         planning_scene.get_planning_scene),
         (planning_scene.APPLY_SERVICE, planning_scene.apply_planning_scene, _apply_failed,
-         True),
+         planning_scene.apply_planning_scene),
     ]
 
 
-def quick_first(facade: Facade, answer: Callable[[Msg], Msg]) -> Callable[[Msg], Any]:
-    """Answer on the loop if no worker holds the scene, else wait in a worker thread (the
-    loop never blocks on a plan in progress)."""
+def quick_first(facade: Facade, quick: Callable[[Msg], Msg | None],
+                answer: Callable[[Msg], Msg]) -> Callable[[Msg], Any]:
+    """Answer on the loop if no worker holds the scene and ``quick`` answers, else in a worker
+    thread (the loop never blocks on a plan in progress, nor on a long IK search)."""
     async def handle(request: Msg) -> Msg:
         if facade.world.lock.acquire(blocking=False):
             try:
-                return answer(request)
+                response = quick(request)
             finally:
                 facade.world.lock.release()
+            if response is not None:
+                return response
         return await asyncio.to_thread(answer, request)
     return handle
+
+
+QUICK = " (on the loop)"  # the quick handler's entry in HandlerTimes
 
 
 class HandlerTimes(dict):
@@ -110,8 +121,11 @@ class MoveItNode:
         for (name, srv_type), handler, failed, quick in capabilities():
             answer = answering(self.facade, name, handler, failed, self.times)
             self._handles.append(
-                bus.advertise_service(name, srv_type, quick_first(self.facade, answer))
-                if quick else bus.advertise_service(name, srv_type, answer, blocking=True))
+                bus.advertise_service(name, srv_type, quick_first(
+                    self.facade, answering(self.facade, name + QUICK, quick, failed,
+                                           self.times), answer))
+                if quick is not None else
+                bus.advertise_service(name, srv_type, answer, blocking=True))
         if self.run_motion is not None:
             for (name, action_type), make in (
                     (execution.EXECUTE_ACTION, execution.execute_trajectory_handler),
