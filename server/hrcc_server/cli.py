@@ -53,10 +53,11 @@ def register(subparsers: Any) -> None:
                         "whose authenticated roslibjs clients may cause motion; pages from "
                         "others only observe; repeatable")
     access.add_argument("--rate-limit", dest="rate_limit_messages", type=float, metavar="N",
-                        help="messages/s each client may send (default 1000; 0: no limit)")
+                        help="messages/s each unknown client may send (default 1000; 0: no "
+                        "limit); credentialed and trusted clients are not paced")
     access.add_argument("--rate-limit-bytes", dest="rate_limit_bytes", type=float,
-                        metavar="N", help="bytes/s each client may send (default 33554432, "
-                        "32 MiB; 0: no limit)")
+                        metavar="N", help="bytes/s each unknown client may send (default "
+                        "33554432, 32 MiB; 0: no limit)")
     robot = parser.add_argument_group("the robot cell (docs/workflow.md)")
     robot.add_argument("--sim", choices=("drywall", "blocks", "none"), default="drywall",
                        help="simulated site the synthetic camera sees (default drywall); none: "

@@ -281,3 +281,22 @@ def test_glob_allow_lists_hide_and_refuse_what_they_do_not_name():
                 lambda: len(bus.topics["/hrcc/status"].subscriptions)) == 1)
         finally:
             client.close()
+
+
+def test_globs_match_as_fnmatch_does_and_remember_a_bounded_number_of_names():
+    import fnmatch
+
+    from hrcc_server.bridge.names import GlobFilter, Globs
+
+    patterns = ["/hrcc/*", "/joint_states", "/a?c", "/x[0-9]", "*secret*"]
+    names = ["/hrcc/decision", "/hrcc", "/hrcc/a/b", "/joint_states", "/joint_states2",
+             "/abc", "/ac", "/x5", "/xa", "/HRCC/decision", "/my_secret_topic", "", "/\n"]
+    globs = Globs(patterns)
+    for _ in range(2):  # the second time from the remembered verdicts
+        assert [globs.matches(n) for n in names] == \
+            [any(fnmatch.fnmatchcase(n, p) for p in patterns) for n in names]
+    for number in range(3 * Globs.MAX_CACHED):  # names a client chooses: memory stays bounded
+        globs.matches(f"/flood/{number}")
+    assert len(globs._verdicts) <= Globs.MAX_CACHED
+    assert not Globs([]).matches("/a") and GlobFilter([]).allows("/a")
+    assert not GlobFilter(["/b"]).allows("/a") and GlobFilter(["/b"]).allows("/b")

@@ -15,7 +15,6 @@ trust lists. Every message on those names then carries its sender in ``client``.
 
 from __future__ import annotations
 
-import fnmatch
 import ipaddress
 import socket
 from collections.abc import Collection, Sequence
@@ -24,7 +23,7 @@ from typing import Any
 
 from hrcc import wire
 
-from .names import graph_name
+from .names import Globs, graph_name
 
 # op -> (the field naming what it acts on, whether that is a topic or a service/action)
 GUARDED_OPS = {
@@ -83,8 +82,8 @@ class TrustPolicy:
 
     def __init__(self, protected_topics: Sequence[str], protected_services: Sequence[str],
                  clients: Sequence[str], addresses: Sequence[str]) -> None:
-        self.protected = {"topic": tuple(protected_topics), "service": tuple(protected_services)}
-        self.clients = tuple(clients)
+        self.protected = {"topic": Globs(protected_topics), "service": Globs(protected_services)}
+        self.clients = Globs(clients)
         self.addresses = tuple(parse_network(a) for a in addresses)
 
     @property
@@ -99,15 +98,13 @@ class TrustPolicy:
         if guarded is None:
             return None
         op, kind, name = guarded
-        if not any(fnmatch.fnmatchcase(name, p) for p in self.protected[kind]) or \
-                self.trusts(peer):
+        if not self.protected[kind].matches(name) or self.trusts(peer):
             return None
         return (f"{op}: {name} is protected: only trusted clients may {_verb(op)} it, and this "
                 f"one ({peer.describe()}) is not in the server's {self._lists()}")
 
     def trusts(self, peer: Peer) -> bool:
-        if self.clients and (peer.identity is None or not any(
-                fnmatch.fnmatchcase(peer.identity, pattern) for pattern in self.clients)):
+        if self.clients and (peer.identity is None or not self.clients.matches(peer.identity)):
             return False
         return not self.addresses or _in_networks(peer.address, self.addresses)
 
@@ -123,8 +120,8 @@ class Authority:
 
     def __init__(self, server_topics: Sequence[str], motion_topics: Sequence[str],
                  motion_services: Sequence[str], safety_topic: str, trust: TrustPolicy) -> None:
-        self.server_topics = tuple(server_topics)
-        self.motion = {"topic": tuple(motion_topics), "service": tuple(motion_services)}
+        self.server_topics = Globs(server_topics)
+        self.motion = {"topic": Globs(motion_topics), "service": Globs(motion_services)}
         self.safety_topic = safety_topic
         self.trust = trust
 
@@ -133,13 +130,13 @@ class Authority:
         if guarded is None:
             return None
         op, kind, name = guarded
-        if kind == "topic" and op in ("advertise", "publish") and _matches(name,
-                                                                        self.server_topics):
+        if kind == "topic" and op in ("advertise", "publish") and \
+                self.server_topics.matches(name):
             return (f"{op}: {name} is the server's own topic: no client may publish it "
                     f"({wire.Refusal.SERVER_TOPIC})")
         if name == self.safety_topic and not (op == "publish" and _clears(message)):
             return None  # a stop (or an advertise) is open to anyone: it fails safe
-        if not (_matches(name, self.motion[kind]) or name == self.safety_topic):
+        if not (self.motion[kind].matches(name) or name == self.safety_topic):
             return self.trust.refusal(peer, message)
         if not peer.credentialed:
             what = "clear the safety hold on" if name == self.safety_topic else _verb(op)
@@ -160,7 +157,7 @@ class Authority:
         if guarded is None or guarded[0] not in ("publish", "call_service", "send_action_goal"):
             return message
         op, kind, name = guarded
-        if not (_matches(name, self.motion[kind]) or name == self.safety_topic):
+        if not (self.motion[kind].matches(name) or name == self.safety_topic):
             return message
         key = "msg" if op == "publish" else "args"
         payload = message.get(key)
@@ -216,10 +213,6 @@ def _clears(message: dict[str, Any]) -> bool:
     """A safety message that could clear the hold: only ``data: false`` does."""
     msg = message.get("msg")
     return isinstance(msg, dict) and msg.get("data") is False
-
-
-def _matches(name: str, patterns: Sequence[str]) -> bool:
-    return any(fnmatch.fnmatchcase(name, pattern) for pattern in patterns)
 
 
 def _verb(op: str) -> str:

@@ -176,6 +176,7 @@ class ServiceState:
     owner: str
     request_fields: tuple[str, ...] | None = None
     blocking: bool = False
+    is_async: bool = False  # a coroutine function: its answer is always awaited
 
 
 class ServiceHandle:
@@ -477,6 +478,7 @@ class Bus:
             owner,
             tuple(request_fields) if request_fields is not None else None,
             blocking,
+            inspect.iscoroutinefunction(handler),
         )
         self.services[name] = state
         return ServiceHandle(self, state)
@@ -490,22 +492,48 @@ class Bus:
     ) -> Message:
         """Call a service and return its response dict; raises :class:`ServiceError` when the
         service is missing, refuses, fails or does not answer within ``timeout`` seconds."""
+        answer = self.start_call(name, args, timeout)
+        return answer if isinstance(answer, dict) else await answer
+
+    def start_call(
+        self, name: str, args: Message | list | None = None, timeout: float | None = None
+    ) -> Message | Awaitable[Message]:
+        """:meth:`call_service` without a task where it can: a plain handler's response is
+        returned at once (a bridge call then costs no task and no loop turn); otherwise an
+        awaitable of it. Raises :class:`ServiceError` as :meth:`call_service` does."""
         name = graph_name(name)
         state = self.services.get(name)
         if state is None:
             raise ServiceError(f"Service {name} does not exist")
         request = self._request_dict(state, args)
+        if state.blocking or state.is_async:
+            return self._finish(state, self._run_service(state, request), timeout)
         try:
-            if hasattr(asyncio, "timeout"):  # 3.11+: no task per call, as wait_for makes
-                async with asyncio.timeout(timeout):
-                    return await self._run_service(state, request)
-            return await asyncio.wait_for(self._run_service(state, request), timeout)
-        except asyncio.TimeoutError:
-            raise ServiceError(f"Service {name} did not answer within {timeout:g} s") from None
+            response = state.handler(request)
         except ServiceError:
             raise
         except Exception as exc:
             raise ServiceError(f"Service {name} failed: {exc}") from exc
+        if inspect.isawaitable(response):  # a plain function that handed back a coroutine
+            return self._finish(state, response, timeout)
+        return self._checked(state, response)
+
+    async def _finish(self, state: ServiceState, answer: Awaitable[Any],
+                      timeout: float | None) -> Message:
+        try:
+            if hasattr(asyncio, "timeout"):  # 3.11+: no task per call, as wait_for makes
+                async with asyncio.timeout(timeout):
+                    response = await answer
+            else:
+                response = await asyncio.wait_for(answer, timeout)
+        except asyncio.TimeoutError:
+            raise ServiceError(f"Service {state.name} did not answer within {timeout:g} s") \
+                from None
+        except ServiceError:
+            raise
+        except Exception as exc:
+            raise ServiceError(f"Service {state.name} failed: {exc}") from exc
+        return self._checked(state, response)
 
     def call_service_from_thread(
         self, name: str, args: Message | list | None = None, timeout: float | None = None
@@ -551,13 +579,14 @@ class Bus:
             f"Service {state.name}: args must be an object or a list, got {type(args).__name__}"
         )
 
-    async def _run_service(self, state: ServiceState, request: Message) -> Message:
+    async def _run_service(self, state: ServiceState, request: Message) -> Any:
         if state.blocking:
-            response = await asyncio.to_thread(state.handler, request)
-        else:
-            response = state.handler(request)
-            if inspect.isawaitable(response):
-                response = await response
+            return await asyncio.to_thread(state.handler, request)
+        response = state.handler(request)
+        return await response if inspect.isawaitable(response) else response
+
+    @staticmethod
+    def _checked(state: ServiceState, response: Any) -> Message:
         if response is None:
             return {}
         if not isinstance(response, dict):

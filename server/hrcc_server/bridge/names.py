@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import fnmatch
+import re
 from collections.abc import Iterable
 
 # ROS 2 interface kinds that may appear as the middle segment of a type name.
@@ -37,16 +38,34 @@ def graph_name(name: str) -> str:
     return name if name.startswith("/") else "/" + name
 
 
-class GlobFilter:
-    """An allow-list of glob patterns, like rosbridge's ``topics_glob``; empty allows everything."""
+class Globs:
+    """Glob patterns (``fnmatch`` syntax, case-sensitive) matched as one compiled expression,
+    with the verdicts of recent names kept: the access rules ask about the same few names for
+    every message a client sends."""
+
+    MAX_CACHED = 1024  # names are the clients' to choose: the memory of verdicts is bounded
 
     def __init__(self, patterns: Iterable[str] | None = None) -> None:
         self.patterns = tuple(patterns or ())
+        self._regex = re.compile("|".join(fnmatch.translate(p) for p in self.patterns)) \
+            if self.patterns else None
+        self._verdicts: dict[str, bool] = {}
 
-    def allows(self, name: str) -> bool:
-        if not self.patterns:
-            return True
-        return any(fnmatch.fnmatchcase(name, pattern) for pattern in self.patterns)
+    def matches(self, name: str) -> bool:
+        verdict = self._verdicts.get(name)
+        if verdict is None:
+            verdict = self._regex is not None and self._regex.match(name) is not None
+            if len(self._verdicts) >= self.MAX_CACHED:
+                self._verdicts.clear()
+            self._verdicts[name] = verdict
+        return verdict
 
     def __bool__(self) -> bool:
         return bool(self.patterns)
+
+
+class GlobFilter(Globs):
+    """An allow-list of glob patterns, like rosbridge's ``topics_glob``; empty allows everything."""
+
+    def allows(self, name: str) -> bool:
+        return not self.patterns or self.matches(name)

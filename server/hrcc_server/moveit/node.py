@@ -11,7 +11,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Coroutine
 from typing import Any
 
 from hrcc import wire
@@ -59,9 +59,10 @@ def capabilities() -> list[tuple[tuple[str, str], Handler, Failed, Handler | Non
 
 def quick_first(facade: Facade, quick: Callable[[Msg], Msg | None],
                 answer: Callable[[Msg], Msg]) -> Callable[[Msg], Any]:
-    """Answer on the loop if no worker holds the scene and ``quick`` answers, else in a worker
-    thread (the loop never blocks on a plan in progress, nor on a long IK search)."""
-    async def handle(request: Msg) -> Msg:
+    """Answer on the loop if no worker holds the scene and ``quick`` answers (the response
+    itself: the bridge replies without a task), else in a worker thread (a coroutine the bus
+    awaits: the loop never blocks on a plan in progress, nor on a long IK search)."""
+    def handle(request: Msg) -> Msg | Coroutine[Any, Any, Msg]:
         if facade.world.lock.acquire(blocking=False):
             try:
                 response = quick(request)
@@ -69,7 +70,7 @@ def quick_first(facade: Facade, quick: Callable[[Msg], Msg | None],
                 facade.world.lock.release()
             if response is not None:
                 return response
-        return await asyncio.to_thread(answer, request)
+        return asyncio.to_thread(answer, request)
     return handle
 
 

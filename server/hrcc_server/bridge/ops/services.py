@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+from collections.abc import Awaitable
 from typing import Any
 
 from ..bus import ServiceError
@@ -28,22 +29,39 @@ def call_service(session: ClientSession, msg: dict) -> None:
     options = reply_options(msg)
     call_id = msg.get("id")
     timeout = timeout or session.server.config.service_timeout
-    session.spawn(_call(session, service, args, timeout, call_id, options))
+    try:
+        answer = session.bus.start_call(service, args, timeout)
+    except ServiceError as exc:
+        _reply(session, service, call_id, options, exc)
+        return
+    if isinstance(answer, dict):  # answered at once: no task, no loop turn
+        _reply(session, service, call_id, options, answer)
+    else:
+        session.spawn(_call(session, service, answer, call_id, options))
 
 
-async def _call(session: ClientSession, service: str, args: Any, timeout: float, call_id: Any,
-                reply_options: dict) -> None:
+async def _call(session: ClientSession, service: str, answer: Awaitable[dict], call_id: Any,
+                options: dict) -> None:
+    try:
+        values: dict | ServiceError = await answer
+    except ServiceError as exc:
+        values = exc
+    _reply(session, service, call_id, options, values)
+
+
+def _reply(session: ClientSession, service: str, call_id: Any, options: dict,
+           values: dict | ServiceError) -> None:
     reply: dict[str, Any] = {"op": "service_response", "service": service}
     if call_id is not None:
         reply["id"] = call_id
-    try:
-        reply["values"] = await session.bus.call_service(service, args, timeout)
-        reply["result"] = True
-    except ServiceError as exc:
-        session.report("warning", f"call_service {service}: {exc}", call_id)
-        reply["values"] = str(exc)
+    if isinstance(values, ServiceError):
+        session.report("warning", f"call_service {service}: {values}", call_id)
+        reply["values"] = str(values)
         reply["result"] = False
-    session.send(reply, **reply_options)
+    else:
+        reply["values"] = values
+        reply["result"] = True
+    session.send(reply, **options)
 
 
 @op("advertise_service")
