@@ -47,6 +47,7 @@ from rich.console import Console
 from rich.table import Table
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.asyncio.server import ServerConnection, broadcast, serve
+from websockets.exceptions import ConnectionClosed
 
 STRING_TOPIC = "/chatter"
 JOINT_TOPIC = "/bench/joint_states"  # /joint_states is the server's own: no client may publish it
@@ -251,15 +252,21 @@ async def throughput(peer: Peer, count: int, queue_length: int | None = QUEUE_LE
 
     reader = asyncio.create_task(receive())
     started = time.perf_counter()
-    for start in range(0, count, PUBLISH_BATCH):
-        batch = min(PUBLISH_BATCH, count - start)
-        while window is not None and start + batch - received > window and not reader.done():
-            progress.clear()
-            try:
-                await asyncio.wait_for(progress.wait(), IDLE_S)
-            except asyncio.TimeoutError:
-                break
-        await send_batch(publisher, frame, batch)
+    sent = 0
+    try:
+        for start in range(0, count, PUBLISH_BATCH):
+            batch = min(PUBLISH_BATCH, count - start)
+            while window is not None and start + batch - received > window and \
+                    not reader.done():
+                progress.clear()
+                try:
+                    await asyncio.wait_for(progress.wait(), IDLE_S)
+                except asyncio.TimeoutError:
+                    break
+            await send_batch(publisher, frame, batch)
+            sent += batch
+    except ConnectionClosed as exc:  # the server closed the publisher: say so, with the count
+        notices.append(f"the publisher was closed after {sent:,} frames: {exc}")
     while not done.is_set() and time.perf_counter() - last < IDLE_S:  # bounded: idle time
         try:
             await asyncio.wait_for(done.wait(), IDLE_S)
@@ -437,8 +444,10 @@ async def report_throughput(args, console, hrcc: Peer, relay: Peer) -> None:
                   f"{unknown.rate / relay_best.rate:.2f}", arrived(unknown),
                   str(len(unknown.notices)))
     console.print(table)
-    for notice in (windowed.notices + hrcc_best.notices)[:2]:
-        console.print(f"  the server told a subscriber: {notice}")
+    told = dict.fromkeys(notice for run in (*runs["hrcc"], windowed, unknown)
+                         for notice in run.notices)
+    for notice in list(told)[:3]:
+        console.print(f"  told: {notice}")
 
 
 async def report_latency(args, console, hrcc: Peer, relay: Peer) -> None:
