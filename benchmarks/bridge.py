@@ -23,6 +23,8 @@ alone. Only the frame size limits are raised (64 MiB) for the 50 MB payload of p
 3. a 50 MB BIM payload: a ``call_service`` whose args carry 50 MB of text, sent in rosbridge
    ``fragment`` frames of --fragment-kb, until the in-process service answers; also as one
    frame, and the same fragment frames through the relay to a receiver (bytes moved only).
+4. calls: --calls sequential ``/rosapi/get_time`` round trips; wall time and the server's CPU
+   per call (its process's CPU time, less its idle rate). Aim (issue 29): <= 0.3 ms.
 
 Every wait is bounded: a part that does not get everything it waits for says what arrived.
 """
@@ -32,6 +34,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -157,11 +160,18 @@ class Child:
 class Peer:
     """How the clients of one run reach one server: hrcc's with its credential, or not."""
 
-    def __init__(self, url: str, hrcc: bool, secret: str | None = None) -> None:
-        self.url, self.hrcc, self.secret = url, hrcc, secret
+    def __init__(self, url: str, hrcc: bool, secret: str | None = None,
+                 pid: int | None = None) -> None:
+        self.url, self.hrcc, self.secret, self.pid = url, hrcc, secret, pid
 
     def anonymous(self) -> Peer:
-        return Peer(self.url, self.hrcc)
+        return Peer(self.url, self.hrcc, pid=self.pid)
+
+    def cpu(self) -> float:
+        """CPU seconds the server's process has used (/proc)."""
+        with open(f"/proc/{self.pid}/stat") as stat:
+            fields = stat.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 async def open_client(peer: Peer) -> ClientConnection:
@@ -398,8 +408,8 @@ async def measure(args: argparse.Namespace, console: Console) -> None:
     hrcc, relay = Child("hrcc", args.rate), Child("relay", args.rate)
     try:
         for part in args.parts.split(","):
-            await PARTS[part](args, console, Peer(hrcc.url, True, hrcc.secret),
-                              Peer(relay.url, False))
+            await PARTS[part](args, console, Peer(hrcc.url, True, hrcc.secret,
+                                                  hrcc.process.pid), Peer(relay.url, False))
     finally:
         hrcc.stop()
         relay.stop()
@@ -509,7 +519,36 @@ async def report_payload(args, console, hrcc: Peer, relay: Peer) -> None:
     console.print(table)
 
 
-PARTS = {"throughput": report_throughput, "latency": report_latency, "payload": report_payload}
+async def report_calls(args, console, hrcc: Peer, relay: Peer) -> None:
+    """Sequential /rosapi/get_time round trips: the wall time, and the server's CPU per call
+    (its process's CPU time over the run, less its idle rate measured after)."""
+    client = await open_client(hrcc)
+    for number in range(100):  # warm up
+        await round_trip(client, f"warm{number}")
+    walls: list[float] = []
+    cpu, began = hrcc.cpu(), time.perf_counter()
+    for number in range(args.calls):
+        started = time.perf_counter()
+        await round_trip(client, f"call{number}")
+        walls.append(time.perf_counter() - started)
+    used, elapsed = hrcc.cpu() - cpu, time.perf_counter() - began
+    idle_cpu = hrcc.cpu()
+    await asyncio.sleep(1.0)
+    idle = hrcc.cpu() - idle_cpu  # per second, with nothing asked
+    await client.close()
+    per_call = max(0.0, used - idle * elapsed) / args.calls
+    table = Table(title=f"4. call_service round trips: {args.calls:,} sequential "
+                  "/rosapi/get_time calls from one credentialed client")
+    for column in ("measure", "value"):
+        table.add_column(column, justify="right")
+    table.add_row("wall p50 / p90 ms", f"{statistics.median(walls) * 1000:.3f} / "
+                  f"{percentile(walls, 0.9) * 1000:.3f}")
+    table.add_row("server CPU per call ms (aim <= 0.3)", f"{per_call * 1000:.3f}")
+    console.print(table)
+
+
+PARTS = {"throughput": report_throughput, "latency": report_latency, "payload": report_payload,
+         "calls": report_calls}
 
 
 def main() -> None:
@@ -521,6 +560,7 @@ def main() -> None:
     parser.add_argument("--subscribers", type=int, default=4)
     parser.add_argument("--payload-mb", type=float, default=50.0)
     parser.add_argument("--fragment-kb", type=int, default=1024)
+    parser.add_argument("--calls", type=int, default=3000, help="round trips of part 4")
     parser.add_argument("--parts", default=",".join(PARTS),
                         help="comma-separated subset of " + ",".join(PARTS))
     parser.add_argument("--quick", action="store_true", help="small sizes, for a smoke run")
@@ -536,7 +576,8 @@ def main() -> None:
     if unknown:
         parser.error(f"unknown part(s) {', '.join(sorted(unknown))}; use {', '.join(PARTS)}")
     if args.quick:
-        args.messages, args.seconds, args.payload_mb, args.repeat = 2000, 2.0, 5.0, 1
+        args.messages, args.seconds, args.payload_mb, args.repeat, args.calls = \
+            2000, 2.0, 5.0, 1, 300
     console = Console(width=110)
     console.print(f"[bold]hrcc bridge benchmark[/] (python {sys.version.split()[0]}, "
                   f"command: {' '.join(sys.argv)})")
