@@ -96,9 +96,11 @@ def main() -> None:
     args = parser.parse_args()
     console = Console(width=120)
     node = BenchNode()
-    # the bare call carries the whole model in one frame: 10,000 components are ~10 MB, over
-    # the default max_message_bytes (8 MiB), which would close the connection (1009)
-    config = BridgeConfig(port=0, service_timeout=120.0, max_message_bytes=64 * 2**20)
+    # the bare call carries the whole model in one frame: 10,000 components are ~10 MB and
+    # ~1.6 million values, over the default max_message_bytes (8 MiB) and max_message_items
+    # (500,000), which refuse it (the call then waits for its 120 s timeout)
+    config = BridgeConfig(port=0, service_timeout=120.0, max_message_bytes=64 * 2**20,
+                          max_message_items=10_000_000)
     table = Table("components", "chunks", "payload (MB)", "convert (s)", "bare call (s)",
                   "hrcc push (s)", "ratio", "push + twin (s)", "ratio",
                   title=f"push over loopback rosbridge (best of {args.repeat})")
