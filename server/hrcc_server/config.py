@@ -64,16 +64,19 @@ def collect(model: type[Section], values: Any, where: str, lines: list[str]) -> 
 
 
 def load_config(sections: Mapping[str, type[BaseModel]],
-                path: str | Path | None = None) -> dict[str, Any]:
+                path: str | Path | None = None, what: str = "config",
+                optional: tuple[str, ...] = ()) -> dict[str, Any]:
     """Read the TOML file (or nothing): every section in ``sections`` validated, defaults for
-    those left out. Unknown sections and every wrong key are reported together."""
-    raw: dict[str, Any] = read_toml(path, "config") if path is not None else {}
+    those left out (None for those in ``optional``). Unknown sections and every wrong key are
+    reported together."""
+    raw: dict[str, Any] = read_toml(path, what) if path is not None else {}
     lines = [f"[{name}]: unknown section; known: {', '.join(sections)}"
              for name in raw if name not in sections]
-    config = {name: collect(model, raw.get(name, {}), f"[{name}]", lines)
+    config = {name: None if name in optional and name not in raw
+              else collect(model, raw.get(name, {}), f"[{name}]", lines)
               for name, model in sections.items()}
     if lines:
-        raise ConfigError(_report(f"config {path}" if path else "config", lines))
+        raise ConfigError(_report(f"{what} {path}" if path else what, lines))
     return config
 
 

@@ -14,17 +14,15 @@ import xml.etree.ElementTree as ET
 from functools import lru_cache
 from pathlib import Path
 
-import tomllib
-
 from .planning.robot import DEFAULT_CONFIG, RobotModel
+from .robot import RobotCell
 
 MATERIALS = {"kuka_orange": "0.93 0.45 0.05 1", "tool_grey": "0.45 0.45 0.48 1"}
 TOOL_LINKS = ("tool_changer", "gripper_body", "jaw_left", "jaw_right", "camera")
 
 
 def urdf_path(config_path: Path = DEFAULT_CONFIG) -> Path:
-    config = tomllib.loads(Path(config_path).read_text(encoding="utf-8"))
-    return Path(config_path).with_name(config["robot"]["urdf"])
+    return RobotCell.load(config_path).urdf_path
 
 
 @lru_cache(maxsize=4)
@@ -54,7 +52,7 @@ def disabled_collision_pairs(robot: RobotModel) -> list[tuple[str, str, str]]:
     skips (joint neighbours are ``Adjacent``, the config's ``disabled_pairs`` ``Never``)."""
     links = robot.link_of_geometry
     checked = {frozenset((links[i], links[j])) for i, j in robot.self_pairs}
-    configured = {frozenset(p) for p in robot.config.get("collision", {}).get("disabled_pairs", [])}
+    configured = {frozenset(p) for p in robot.cell.collision.disabled_pairs}
     names = sorted(set(links))
     out = []
     for i, a in enumerate(names):
@@ -72,7 +70,7 @@ def robot_description_semantic(config_path: Path = DEFAULT_CONFIG) -> str:
     robot = RobotModel.load(config_path)
     urdf = ET.fromstring(urdf_path(config_path).read_text(encoding="utf-8"))
     root_link = _root_link(urdf)
-    tcp = robot.config["robot"]["tcp_frame"]
+    tcp = robot.cell.robot.tcp_frame
     srdf = ET.Element("robot", name=urdf.get("name", robot.name))
     group = ET.SubElement(srdf, "group", name=PLANNING_GROUP)
     ET.SubElement(group, "chain", base_link=root_link, tip_link=tcp)

@@ -6,7 +6,7 @@ machine data) is written in. The robot model's side of each axis (URDF joint nam
 metres, sign and offset) is described by the same record, so one table says it all.
 
 The bundled robot's axis limits are not written here: ``kr120_r2700_axes`` converts those of
-the robot configuration the planner loads (``planning/limits.py``: URDF and TOML), so the driver
+the robot cell the planner is handed (``robot/``: the robot TOML and its URDF), so the driver
 refuses exactly what the planner would never command.
 
 Both records are frozen :class:`~hrcc_server.config.ConfigModel` s: a wrong value is refused
@@ -23,10 +23,8 @@ from hrcc.errors import HrccError
 from pydantic import AfterValidator, ConfigDict, Field, create_model, model_validator
 
 from ..config import LIST_OR_TUPLE, ConfigModel, parse_section
-from ..planning.limits import DEFAULT_CONFIG, AxisLimit, load_axis_limits
-
-CYCLES_S = {"ipo_fast": 0.004, "ipo": 0.012}
-"""RSI sensor cycle per mode: ``#IPO_FAST`` (4 ms) and ``#IPO`` (12 ms)."""
+from ..robot import RSI_CYCLES_S as CYCLES_S
+from ..robot import AxisLimit, RobotCell
 
 Cycle = Literal["ipo_fast", "ipo"]
 Override = Annotated[float, Field(gt=0.0, le=1.0)]  # share of every axis speed limit
@@ -139,7 +137,7 @@ def kr120_r2700_axes(rail_length_mm: float = 4500.0) -> Tuple[AxisConfig, ...]:
 
     Tighten the correction limits both here and on the controller for a smaller work cell.
     """
-    limits = load_axis_limits(DEFAULT_CONFIG, rail_travel=rail_length_mm / 1000.0)
+    limits = RobotCell.load(rail_travel=rail_length_mm / 1000.0).axes
     return tuple(_kuka_axis(limit) for limit in sorted(limits, key=lambda a: a.rsi_axis[0] != "E"))
 
 

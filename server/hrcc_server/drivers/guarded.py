@@ -36,6 +36,8 @@ from typing import TYPE_CHECKING, Callable, List, Optional, Protocol, Sequence, 
 
 import numpy as np
 
+from ..robot import CYCLE_S
+
 if TYPE_CHECKING:
     from .rsi_protocol import RobPacket
 
@@ -153,7 +155,7 @@ class GuardedPlace:
     direction: np.ndarray  # world unit vector toward the face
     standoff_m: float
     limits: GuardLimits = field(default_factory=GuardLimits)
-    cycle_s: float = 0.004
+    cycle_s: float = CYCLE_S
 
     def __post_init__(self) -> None:
         self.q_start = np.asarray(self.q_start, float)

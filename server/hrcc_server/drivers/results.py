@@ -8,9 +8,9 @@ from typing import Any, Dict, Optional, Sequence
 
 import numpy as np
 
-PLANNING_JOINTS = (
-    "joint_e1", "joint_a1", "joint_a2", "joint_a3", "joint_a4", "joint_a5", "joint_a6"
-)
+from ..robot import default_cell
+
+PLANNING_JOINTS = default_cell().joint_names
 """The planning model's joint order: every ``q`` vector a driver takes or gives is in it."""
 
 COMPLETED = "completed"

@@ -41,7 +41,7 @@ class Facade:
 
     @property
     def tcp_link(self) -> str:
-        return self.robot.config["robot"]["tcp_frame"]
+        return self.robot.cell.robot.tcp_frame
 
     @cached_property  # every get_planning_scene names it: parse the URDF once
     def robot_model_name(self) -> str:

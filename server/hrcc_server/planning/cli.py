@@ -15,6 +15,8 @@ from typing import Any, Dict, List
 import numpy as np
 from hrcc.errors import HrccError
 
+from ..robot import CYCLE_S
+
 EXIT_BAD_INPUT = 2
 EXIT_NOT_PLANNED = 3
 
@@ -40,7 +42,8 @@ def register(subparsers: Any) -> None:
     case.add_argument("--seed", type=int, default=0, help="0: preferred motion; other: plan again")
     case.add_argument("--override", type=float, default=1.0, help="speed override, 0 < OV <= 1")
     case.add_argument("--tcp-cap", type=float, default=None, help="TCP speed cap, m/s")
-    case.add_argument("--period", type=float, default=0.004, help="sample period of --out, s")
+    case.add_argument("--period", type=float, default=CYCLE_S,
+                      help="sample period of --out, s (default: the RSI cycle)")
     case.add_argument("--out", type=Path, help="write the JointTrajectory of every task here")
     _robot_options(case)
     case.set_defaults(func=_case)

@@ -60,6 +60,7 @@ from hrcc.model import MeshData
 from hrcc.schema import Role
 from hrcc.stacks import MaterialStack
 
+from ..robot import CYCLE_S
 from .cartesian import CartesianOptions, plan_cartesian
 from .kinematics import IKOptions, InverseKinematics
 from .motion import MotionChecker, MotionOptions, MotionResult, plan_motion
@@ -332,7 +333,7 @@ class TaskPlan:
         return concatenate_trajectories([m.trajectory for m in self.motions],
                                         self.motion_dwells())
 
-    def joint_trajectory(self, period: float = 0.004) -> Dict[str, Any]:
+    def joint_trajectory(self, period: float = CYCLE_S) -> Dict[str, Any]:
         """trajectory_msgs/JointTrajectory-shaped dict sampled every ``period`` s."""
         return self.trajectory().to_joint_trajectory(period)
 

@@ -21,7 +21,7 @@ from hrcc.errors import HrccError
 from hrcc.frames import as_rigid
 
 from ..collision import se3
-from .limits import DEFAULT_CONFIG, ROBOTS_DIR, RobotConfigError, axis_limits, read_config
+from ..robot import DEFAULT_CONFIG, ROBOTS_DIR, RobotCell, RobotConfigError
 
 __all__ = ["DEFAULT_CONFIG", "ROBOTS_DIR", "JointLimits", "RobotConfigError", "RobotModel"]
 
@@ -46,46 +46,37 @@ class JointLimits:
 class RobotModel:
     """Kinematics and collision geometry of one robot cell (arm, linear unit, tool)."""
 
-    def __init__(
-        self,
-        config: dict,
-        config_path: Path,
-        rail_travel: Optional[float] = None,
-        tcp: Optional[np.ndarray] = None,
-    ) -> None:
-        self.config_path = config_path
-        self.config = config
-        urdf = config_path.with_name(self._key("robot", "urdf"))
-        if not urdf.is_file():
-            raise RobotConfigError(f"{config_path}: [robot] urdf {urdf.name} not found")
+    def __init__(self, cell: RobotCell, tcp: Optional[np.ndarray] = None) -> None:
+        self.cell = cell
+        self.config_path = cell.path
+        urdf = cell.urdf_path
         try:
             self.model, self.collision_model, _ = pin.buildModelsFromUrdf(str(urdf))
         except (RuntimeError, ValueError) as exc:
             raise RobotConfigError(f"{urdf}: not a usable URDF ({exc})") from None
-        self.name: str = config["robot"].get("name", urdf.stem)
+        self.name: str = cell.robot.name or urdf.stem
         self._thread_data = threading.local()
-        self.joint_names: List[str] = list(self._key("joints", "names"))
+        self.joint_names: List[str] = list(cell.joint_names)
         actual = [self.model.names[i] for i in range(1, self.model.njoints)]
         if actual != self.joint_names:
             raise RobotConfigError(
-                f"{config_path}: [joints] names {self.joint_names} differ from the URDF's "
-                f"movable joints {actual}"
+                f"robot config {cell.path}: [joints] names: {self.joint_names} differ from "
+                f"the URDF's movable joints {actual}"
             )
-        self.rsi_axis: Dict[str, str] = dict(config["joints"].get("rsi_axis", {}))
+        self.rsi_axis: Dict[str, str] = dict(cell.joints.rsi_axis)
         self.frame_ids = {
-            role: self._frame_id(self._key("robot", f"{role}_frame"))
+            role: self._frame_id(getattr(cell.robot, f"{role}_frame"), f"{role}_frame")
             for role in ("flange", "tool0", "tcp", "arm_base")
         }
-        camera = config["robot"].get("camera_frame")
-        if camera:
-            self.frame_ids["camera"] = self._frame_id(camera)
-        self.limits = self._limits(rail_travel)
-        tool = config.get("tool", {})
-        self.tool_links: Tuple[str, ...] = tuple(tool.get("links", ()))
-        self.grasp_links: Tuple[str, ...] = tuple(tool.get("grasp_links", ()))
-        self.gripper_dwell = float(tool.get("gripper_dwell", 0.5))
-        self.tcp_speed_cap = float(config.get("speed", {}).get("tcp_speed_cap", 0.25))
-        default_tcp = rpy_matrix(tool.get("tcp_xyz", (0, 0, 0)), tool.get("tcp_rpy", (0, 0, 0)))
+        if cell.robot.camera_frame:
+            self.frame_ids["camera"] = self._frame_id(cell.robot.camera_frame, "camera_frame")
+        self.limits = self._limits()
+        tool = cell.tool
+        self.tool_links: Tuple[str, ...] = tuple(tool.links)
+        self.grasp_links: Tuple[str, ...] = tuple(tool.grasp_links)
+        self.gripper_dwell = tool.gripper_dwell
+        self.tcp_speed_cap = cell.speed.tcp_speed_cap
+        default_tcp = rpy_matrix(tool.tcp_xyz, tool.tcp_rpy)
         self.set_tcp(default_tcp if tcp is None else tcp)
         self._prepare_geometry()
         self.reach = self._reach()
@@ -100,28 +91,21 @@ class RobotModel:
         tcp: Optional[np.ndarray] = None,
     ) -> "RobotModel":
         """Load a robot config (default: the KR 120 cell); optionally change travel or TCP."""
-        path = Path(config_path) if config_path else DEFAULT_CONFIG
-        return cls(read_config(path), path, rail_travel=rail_travel, tcp=tcp)
+        return cls(RobotCell.load(config_path, rail_travel), tcp=tcp)
 
-    def _key(self, section: str, key: str):
-        try:
-            return self.config[section][key]
-        except KeyError:
-            raise RobotConfigError(f"{self.config_path}: missing [{section}] {key}") from None
-
-    def _frame_id(self, name: str) -> int:
+    def _frame_id(self, name: str, key: str = "") -> int:
+        """The frame's id; ``key``: the [robot] key that names it (for the message)."""
         if not self.model.existFrame(name):
-            raise RobotConfigError(f"{self.config_path}: frame {name!r} is not in the URDF")
+            where = f"robot config {self.config_path}: [robot] {key}: " if key else ""
+            raise RobotConfigError(f"{where}frame {name!r} is not in the URDF")
         return self.model.getFrameId(name)
 
-    def _limits(self, rail_travel: Optional[float]) -> JointLimits:
-        """The config's limits (``limits.py``: the driver reads the same), the rail's travel
-        also set on the pinocchio model."""
-        axes = axis_limits(self.config, self.config_path, rail_travel)
-        rail = self.config.get("rail")
-        self.rail_index: Optional[int] = None
-        if rail:
-            self.rail_index = self.joint_names.index(rail["joint"])
+    def _limits(self) -> JointLimits:
+        """The cell's limits (the driver enforces the same), the rail's travel also set on the
+        pinocchio model."""
+        axes = self.cell.axes
+        self.rail_index: Optional[int] = self.cell.rail_index
+        if self.rail_index is not None:
             self.model.lowerPositionLimit[self.rail_index] = axes[self.rail_index].lower
             self.model.upperPositionLimit[self.rail_index] = axes[self.rail_index].upper
 
@@ -137,20 +121,20 @@ class RobotModel:
 
     def _prepare_geometry(self) -> None:
         """Pad the primitives, size the rail bed to the travel, list the self-collision pairs."""
-        collision = self.config.get("collision", {})
-        padding = float(collision.get("padding", 0.0))
-        tool_padding = float(collision.get("tool_padding", padding))
-        rail = self.config.get("rail", {})
-        bed = rail.get("bed_geometry")
+        collision = self.cell.collision
+        padding = collision.padding
+        tool_padding = padding if collision.tool_padding is None else collision.tool_padding
+        rail = self.cell.rail
+        bed = rail.bed_geometry if rail is not None else None
         self.link_of_geometry: List[str] = []
         for geom in self.collision_model.geometryObjects:
             link = self.model.frames[geom.parentFrame].name
             self.link_of_geometry.append(link)
             if bed and geom.name == bed:
-                self._resize_rail_bed(geom, float(rail.get("bed_overhang", 0.5)))
+                self._resize_rail_bed(geom, rail.bed_overhang)  # type: ignore[union-attr]
             pad = tool_padding if link in self.tool_links else padding
             geom.geometry = _inflated(geom.geometry, pad, geom.name)
-        disabled = {frozenset(pair) for pair in collision.get("disabled_pairs", [])}
+        disabled = {frozenset(pair) for pair in collision.disabled_pairs}
         self.self_pairs: List[Tuple[int, int]] = []
         geoms = self.collision_model.geometryObjects
         for i in range(len(geoms)):

@@ -37,10 +37,11 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
+from ..robot import CYCLE_S
 from .robot import RobotModel
 from .smoothing import Curve, distinct, sharp_curves, smooth_path
 
-STREAM_PERIOD = 0.004  # s: the RSI interpolation cycle (#IPO_FAST)
+STREAM_PERIOD = CYCLE_S  # s: the RSI interpolation cycle (#IPO_FAST)
 PREVIEW_PERIOD = 0.05  # s
 GRID_STEP = 0.004  # rad (or m) of path parameter between grid points (the baseline's grid)
 TOPPRA_STEP = 0.02  # rad (or m) of joint-space arc length between toppra's grid points

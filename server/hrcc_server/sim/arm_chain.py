@@ -133,7 +133,7 @@ def turn_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def arm_chain(robot: RobotModel, true_q: Callable[[np.ndarray], np.ndarray]) -> ArmChain:
     """The robot's links (all but its grasp links) as a chain held at ``true_q(q)`` for the
     commanded joints ``q``."""
-    urdf = robot.config_path.with_name(robot.config["robot"]["urdf"])
+    urdf = robot.cell.urdf_path
     geometry = pin.buildGeomFromUrdf(robot.model, str(urdf), pin.GeometryType.COLLISION)
     shapes: dict[int, list[Shape]] = {}
     for geom in geometry.geometryObjects:

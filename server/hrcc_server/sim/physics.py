@@ -34,10 +34,11 @@ import mujoco
 import numpy as np
 from hrcc.frames import invert
 
+from ..robot import CYCLE_S
 from .arm_chain import GRIPPER_BITS, ArmChain, HeldArm, quat_wxyz, turn_angle, vec_text
 
 TIMESTEP = 0.002  # s: two physics steps per 4 ms RSI cycle
-CYCLE = 0.004  # s: the RSI interpolation cycle the driver streams at
+CYCLE = CYCLE_S  # s: the RSI interpolation cycle the driver streams at
 BLOCK_MASS = 1.0  # kg: 0.2 x 0.1 x 0.1 m of softwood (~500 kg/m^3)
 WOOD_FRICTION = 0.5
 JAW_FRICTION = 1.0  # rubber pads
