@@ -3,33 +3,52 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.setup-stamp
+CONSTRAINTS := constraints.txt
 
-.PHONY: setup test lint demo bench clean chromium fuzz faults
+.PHONY: setup test lint demo bench clean browser-deps lock fuzz faults
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml
-	@command -v chromium >/dev/null || $(MAKE) --no-print-directory chromium
+# What `make demo` and `make test` need, no more, at the versions constraints.txt pins. The
+# browser tests' Chromium is a separate step (`make browser-deps`, which `make test` runs).
+$(STAMP): pyproject.toml $(CONSTRAINTS)
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[server,test]'
+	$(BIN)/pip install --quiet -c $(CONSTRAINTS) -e '.[server,test]'
 	touch $(STAMP)
 
-# The browser tests drive Debian's chromium (a browser a test tool downloads will not run).
-chromium:
-	@if [ "$$(id -u)" = 0 ]; then \
+# Re-pin constraints.txt after changing a dependency in pyproject.toml. uv's resolver, not
+# pip-tools: it does not import pip's internals, so a new pip release does not break it.
+# (No `setup` first: the old pins may not fit the new pyproject.toml.)
+lock:
+	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	@test -x $(BIN)/uv || $(BIN)/pip install --quiet uv
+	$(BIN)/uv pip compile --quiet pyproject.toml --extra server --extra test \
+		--python-version 3.11 --python-platform linux --custom-compile-command 'make lock' \
+		-o $(CONSTRAINTS)
+
+# The browser tests (tests/gui) drive Debian's chromium: a browser a test tool downloads will
+# not run here. Installing it needs root; without root this says what to run and stops.
+browser-deps:
+	@if command -v chromium >/dev/null; then exit 0; fi; \
+	if [ "$$(id -u)" = 0 ]; then \
 		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; \
 	else \
-		echo "the browser tests need Debian's chromium: sudo apt-get install -y chromium"; \
+		echo "make browser-deps: the browser tests (tests/gui) need Debian's chromium, which"; \
+		echo "is not installed and needs root to install. Run once:"; \
+		echo "    sudo apt-get install -y chromium    (or: sudo make browser-deps)"; \
+		echo "then make test again. make demo needs no browser."; \
 		exit 1; \
 	fi
 
+# The commit-message check covers the commits after the one that added it (CONTRIBUTING.md).
 lint: setup
-	$(BIN)/ruff check shared rhino_plugin server tests benchmarks grasshopper fuzz
+	$(BIN)/ruff check shared rhino_plugin server tests benchmarks grasshopper fuzz .ci
 	$(BIN)/vermin -q --no-tips --violations -t=3.9- shared rhino_plugin
+	$(BIN)/python .ci/commit_messages.py
 
 # On every core (pytest-xdist): each test uses ephemeral ports and its own temporary folders.
-test: setup
+test: setup browser-deps
 	$(BIN)/python -m pytest -q -n auto
 	$(MAKE) --no-print-directory lint
 
@@ -48,7 +67,7 @@ FUZZ_TESTS := tests/bridge/test_fuzz_messages.py tests/drivers/test_fuzz_rsi.py 
 	tests/bim/test_fuzz_3dm.py tests/workflow/test_fuzz_push.py
 
 fuzz: setup
-	@$(BIN)/python -c "import atheris" 2>/dev/null || $(BIN)/pip install --quiet -e '.[server,test,fuzz]'
+	@$(BIN)/python -c "import atheris" 2>/dev/null || $(BIN)/pip install --quiet -c $(CONSTRAINTS) -e '.[server,test,fuzz]'
 	HRCC_FUZZ_SCALE=$(FUZZ_SCALE) $(BIN)/python -m pytest -q --hypothesis-show-statistics \
 		-p no:cacheprovider $(FUZZ_TESTS)
 	@for target in rsi frames png push decision; do \

@@ -19,7 +19,7 @@ def cell(tmp_path):
 @pytest.fixture(scope="session")
 def chromium():
     if not Path(CHROMIUM).exists():
-        pytest.fail("Debian's chromium is missing: apt-get install -y chromium (make setup "
+        pytest.fail("Debian's chromium is missing: apt-get install -y chromium (make browser-deps "
                     "installs it when run as root)")
     from playwright.sync_api import sync_playwright
 
