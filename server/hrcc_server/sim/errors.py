@@ -39,6 +39,7 @@ from hrcc.errors import HrccError
 from scipy.spatial.transform import Rotation
 
 from ..perception.camera import CameraModel
+from ..robot import default_cell
 
 # sources split since: an old file naming them is told what to write instead
 _RENAMED = {"tag_deg": "a flat-taped tag's angle is split into tag_yaw_deg (about its normal) "
@@ -111,8 +112,9 @@ class ErrorModel:
     def to_dict(self) -> dict[str, float]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
-    def draw(self, seed: int, joints: int = 7) -> DrawnErrors:
+    def draw(self, seed: int) -> DrawnErrors:
         rng = np.random.default_rng([seed, 14])
+        joints = len(default_cell().joint_names)  # the rail first, then the arm's axes
         offsets = np.zeros(joints)
         offsets[0] = rng.normal(0, self.rail_offset_mm * 1e-3)
         offsets[1:] = rng.normal(0, math.radians(self.joint_offset_deg), joints - 1)
