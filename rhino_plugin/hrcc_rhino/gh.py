@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 from hrcc.errors import HrccError
 from hrcc.frames import frame_from_matrix, matrix_from_frame_data
+from hrcc.wire import Choice
 
 from .client import CONNECT_TIMEOUT
 from .rhino_commands import OWNER_KEY, STICKY_KEY, close_session
@@ -90,8 +91,11 @@ def push(session: Optional[Session], push: bool, chunk_vertices: Optional[int] =
     return "\n".join(lines)
 
 
-BUTTONS = ("yes", "pick", "accept", "adjust", "manual", "preview", "approve", "replan",
-           "skip", "resume", "retry", "abort")
+# The HrccPrompt component's buttons, named as its inputs: a choice each, and "accept" (yes
+# to a suggestion, in the paper's word).
+ACCEPT = "accept"
+BUTTONS = (Choice.YES, Choice.PICK, ACCEPT, Choice.ADJUST, Choice.MANUAL, Choice.PREVIEW,
+           Choice.APPROVE, Choice.REPLAN, Choice.SKIP, Choice.RESUME, Choice.RETRY, Choice.ABORT)
 
 
 def prompt(
@@ -114,18 +118,18 @@ def prompt(
 
 
 def _press(session: Session, button: str, target, translation, rotation_deg) -> Message:
-    if button == "yes":
+    if button == Choice.YES:
         return session.confirm()
-    if button == "pick":
+    if button == Choice.PICK:
         if not target:
             raise HrccError("pick: give the Id of the component to install next in 'target'")
         return session.confirm(target)
-    if button == "accept":
+    if button == ACCEPT:
         return session.accept()
-    if button == "adjust":
+    if button == Choice.ADJUST:
         return session.adjust(list(translation or (0.0, 0.0, 0.0)),
                               list(rotation_deg or (0.0, 0.0, 0.0)))
-    return getattr(session, button)()
+    return getattr(session, str(button))()
 
 
 def follow(session: Optional[Session], component: Any, expire: Any = None) -> None:

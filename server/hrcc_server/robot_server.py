@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 from hrcc.errors import HrccError
+from hrcc.wire import DecisionRefusal
 
 from .app import ServerApp
 from .bridge import BridgeConfig
@@ -251,6 +252,6 @@ class _StatusLine:
 
     workflow: Workflow | None = None
 
-    def __call__(self, text: str) -> None:
+    def __call__(self, text: str, refusal: DecisionRefusal) -> None:
         if self.workflow is not None:
-            self.workflow.status(self.workflow.state, text)
+            self.workflow.status(self.workflow.state, text, refusal=refusal)

@@ -18,23 +18,16 @@ from typing import Any
 
 import numpy as np
 import yourdfpy
-from hrcc import wire
+from hrcc import ros_messages, wire
 from hrcc.twin_view import Drawable, SnapshotMeshes, TwinView, build_view, merge_meshes
 from scipy.spatial.transform import Rotation
 
 from .description import robot_description
 
 LOG = logging.getLogger("hrcc.ros_view")
-WORLD_FRAME = "world"
 TF_PERIOD_S = 0.04  # /tf at 25 Hz: enough for a viewer, cheap beside the 62.5 Hz joints
-TRIANGLE_LIST, ADD, DELETEALL = 11, 0, 3
 
 Snapshot = Callable[[bool], dict[str, Any]]  # meshes? -> hrcc_msgs/TwinSnapshot
-
-
-def stamp(now: float | None = None) -> dict[str, int]:
-    now = time.time() if now is None else now
-    return {"sec": int(now), "nanosec": int((now % 1) * 1e9)}
 
 
 def pose_msg(matrix: np.ndarray) -> dict[str, Any]:
@@ -46,8 +39,8 @@ def pose_msg(matrix: np.ndarray) -> dict[str, Any]:
 
 def transform_msg(parent: str, child: str, matrix: np.ndarray, now: float) -> dict[str, Any]:
     pose = pose_msg(matrix)
-    return {"header": {"stamp": stamp(now), "frame_id": parent}, "child_frame_id": child,
-            "transform": {"translation": pose["position"], "rotation": pose["orientation"]}}
+    return ros_messages.transform_stamped(parent, child, pose["position"], pose["orientation"],
+                                          now)
 
 
 def marker_ns_id(drawable: Drawable) -> tuple[str, int]:
@@ -68,16 +61,9 @@ def marker(drawable: Drawable, now: float,
            points: Callable[[Any], list[dict[str, float]]] = triangle_points) -> dict[str, Any]:
     ns, marker_id = marker_ns_id(drawable)
     r, g, b = (c / 255.0 for c in drawable.color)
-    return {
-        "header": {"stamp": stamp(now), "frame_id": WORLD_FRAME},
-        "ns": ns, "id": marker_id, "type": TRIANGLE_LIST, "action": ADD,
-        "pose": pose_msg(drawable.pose),
-        "scale": {"x": 1.0, "y": 1.0, "z": 1.0},
-        "color": {"r": r, "g": g, "b": b, "a": float(drawable.opacity)},
-        "lifetime": {"sec": 0, "nanosec": 0}, "frame_locked": False,
-        "points": points(drawable.mesh),
-        "colors": [], "text": "", "mesh_resource": "", "mesh_use_embedded_materials": False,
-    }
+    return ros_messages.marker(ns, marker_id, stamp=now, pose=pose_msg(drawable.pose),
+                               color={"r": r, "g": g, "b": b, "a": float(drawable.opacity)},
+                               points=points(drawable.mesh))
 
 
 def marker_array(view: TwinView, now: float | None = None,
@@ -85,8 +71,7 @@ def marker_array(view: TwinView, now: float | None = None,
                  ) -> dict[str, Any]:
     """The whole view: a DELETEALL first, so what left the view leaves the tool too."""
     now = time.time() if now is None else now
-    clear = {"header": {"stamp": stamp(now), "frame_id": WORLD_FRAME}, "ns": "", "id": 0,
-             "type": TRIANGLE_LIST, "action": DELETEALL}
+    clear = ros_messages.marker("", 0, ros_messages.DELETEALL, stamp=now)
     return {"markers": [clear, *(marker(d, now, points) for d in view.drawables)]}
 
 

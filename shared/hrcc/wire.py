@@ -29,6 +29,7 @@ import numpy as np
 from .errors import SchemaError
 from .frames import frame_text_from_matrix
 from .model import BimModel, Component, MeshData
+from .ros_messages import mesh, mesh_arrays
 
 LOAD_BIM_SERVICE = "/hrcc/load_bim"
 LOAD_BIM_TYPE = "hrcc_msgs/LoadBim"
@@ -67,15 +68,6 @@ GET_TWIN_SERVICE, GET_TWIN_TYPE = "/hrcc/get_twin", "hrcc_msgs/GetTwin"
 # {"bridge"|"driver"|"camera"|"workflow": {"alive", "detail", ...}}, "task": {...}}``.
 HEALTH_SERVICE, HEALTH_TYPE = "/hrcc/health", "hrcc_msgs/Health"
 HEALTH_PARTS = ("bridge", "driver", "camera", "workflow")
-
-
-def wrench_stamped(wrench: Sequence[float], stamp: float, frame_id: str) -> Dict[str, Any]:
-    """A ``geometry_msgs/WrenchStamped``: Fx, Fy, Fz (N), Tx, Ty, Tz (N m) at ``stamp`` (s)."""
-    fx, fy, fz, tx, ty, tz = (float(v) for v in wrench)
-    return {"header": {"stamp": {"sec": int(stamp), "nanosec": int((stamp % 1) * 1e9)},
-                       "frame_id": frame_id},
-            "wrench": {"force": {"x": fx, "y": fy, "z": fz},
-                       "torque": {"x": tx, "y": ty, "z": tz}}}
 
 
 class WireName(str, Enum):
@@ -176,6 +168,69 @@ class Refusal(WireName):
     SELF_APPROVAL = "self_approval"  # the requester of a motion may not approve it
 
 
+class DecisionRefusal(WireName):
+    """Why the server did not take a decision (the ``refusal`` of the ``/hrcc/status`` that
+    says so): a client matches this code, never the message's prose."""
+
+    NOT_OPEN = "not_open"  # no prompt open, or another one than the decision answers
+    NOT_A_CHOICE = "not_a_choice"  # the choice is not one of the open prompt's
+    MALFORMED = "malformed"  # not an object, or a field of the wrong type or shape
+    SELF_APPROVAL = "self_approval"  # the requester of the motion may not approve it
+    NOT_REMOTE = "not_remote"  # the server's approval policy takes no remote decisions
+    ADJUSTMENT_LIMITS = "adjustment_limits"  # an adjustment beyond the configured limits
+    UNKNOWN_TARGET = "unknown_target"  # "pick" named no Target left to install
+
+
+class TaskOutcome(WireName):
+    """How one Target ended in a task (``TargetResult.status``)."""
+
+    INSTALLED = "installed"  # by the robot
+    MANUAL = "manual"  # by hand, its pose recorded
+    SKIPPED = "skipped"
+
+
+class ExecutionStatus(WireName):
+    """How a driver's execution of one approved trajectory ended (``ExecutionResult``)."""
+
+    COMPLETED = "completed"
+    REFUSED = "refused"  # nothing moved: the reason says why
+    COMM_LOST = "comm_lost"  # the controller went silent mid-motion: a new approval is needed
+    ABORTED = "aborted"  # the driver was stopped mid-motion (after a controlled stop)
+
+
+class DriverEvent(WireName):
+    """The ``event`` of what a driver reports beside its joint states."""
+
+    SAFETY_STOP = "safety_stop"
+    RESUME = "resume"
+    ABORT = "abort"
+    FAULT = "fault"
+    GARBAGE = "garbage"  # a datagram that is not the controller's
+    FOREIGN_SENDER = "foreign_sender"  # datagrams from another host than the controller
+    SESSION_STARTED = "session_started"  # the controller's RSI_ON: a new reference
+    CONTROLLER_SILENT = "controller_silent"  # no datagram within the timeout, no motion
+    LATE_PACKETS = "late_packets"
+    RSI_THREAD = "rsi_thread"  # how the RSI loop is scheduled
+    ADS_THREAD = "ads_thread"
+
+
+class GripperCommand(WireName):
+    """What the gripper is told at a plan segment's end."""
+
+    OPEN = "open"
+    CLOSE = "close"
+
+
+class TokenPurpose(WireName):
+    """What an approval token is spent on (``hrcc.wire_messages.ApprovalToken``)."""
+
+    MOTION = "motion"  # a plan's motion: its segments and when each starts
+    SCAN = "scan"  # the n-th view of an approved scan
+    GUARD = "guard"  # a guarded place's press
+    RETREAT = "retreat"  # the way back from a guarded place
+    RESUME = "resume"  # continuing a motion held by the safety curtain
+
+
 # The bridge writes the authenticated sender into every message on a motion name (a decision,
 # a safety message, a start_task request, a trajectory goal) under this key, replacing what the
 # sender wrote there, which it keeps under ON_BEHALF_FIELD (a GUI names its browser so).
@@ -214,31 +269,27 @@ class AsBuiltSource(WireName):
 DEFAULT_CHUNK_VERTICES = 20000
 
 
-def mesh_to_msg(mesh: MeshData) -> Dict[str, Any]:
+def mesh_to_msg(mesh_data: MeshData) -> Dict[str, Any]:
     """shape_msgs/Mesh of a triangle mesh."""
-    return {
-        "vertices": [{"x": x, "y": y, "z": z} for x, y, z in mesh.vertices.tolist()],
-        "triangles": [{"vertex_indices": face} for face in mesh.faces.tolist()],
-    }
+    return mesh(mesh_data.vertices.tolist(), mesh_data.faces.tolist())
 
 
 def mesh_from_msg(msg: Any, context: str) -> MeshData:
     if not isinstance(msg, dict):
         raise SchemaError(f"{context}: mesh must be a shape_msgs/Mesh object")
     try:
-        vertices = [(float(v["x"]), float(v["y"]), float(v["z"])) for v in msg["vertices"]]
-        faces = [[int(i) for i in t["vertex_indices"]] for t in msg["triangles"]]
+        vertices, faces = mesh_arrays(msg)
         if any(len(face) != 3 for face in faces):
             raise SchemaError(f"{context}: every triangle needs exactly 3 vertex_indices")
         # OverflowError: a number beyond a float (10**400) or an index beyond 64 bits
-        mesh = MeshData(np.asarray(vertices, float).reshape(-1, 3),
-                        np.asarray(faces, dtype=np.int64).reshape(-1, 3))
+        out = MeshData(np.asarray(vertices, float).reshape(-1, 3),
+                       np.asarray(faces, dtype=np.int64).reshape(-1, 3))
     except (KeyError, TypeError, ValueError, OverflowError) as exc:
         raise SchemaError(f"{context}: malformed shape_msgs/Mesh ({_short(repr(exc), 80)})") \
             from None
-    if mesh.faces.size and (mesh.faces.min() < 0 or mesh.faces.max() >= len(mesh.vertices)):
+    if out.faces.size and (out.faces.min() < 0 or out.faces.max() >= len(out.vertices)):
         raise SchemaError(f"{context}: a triangle refers to a vertex that does not exist")
-    return mesh
+    return out
 
 
 def metric_attributes(component: Component) -> Dict[str, str]:

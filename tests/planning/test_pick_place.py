@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from hrcc.wire_messages import ApprovalToken
 from hrcc_server.planning import cases
 from hrcc_server.planning.motion import MotionOptions
 from hrcc_server.planning.pick_place import (
@@ -11,7 +12,6 @@ from hrcc_server.planning.pick_place import (
     PickPlaceOptions,
     PickPlaceRequest,
     add_placed_item,
-    motion_pieces,
     plan_pick_and_place,
     stack_request,
 )
@@ -97,8 +97,9 @@ def _assert_task_valid(robot, oracle, tools, case, request, plan):
             assert near <= JUNCTION_TOLERANCE, (ended.name, near)
             if count == 0:
                 np.testing.assert_array_equal(stream[begin], begun.path[0])
-        # Its label (the end of its approval token) gives back its segments and their starts.
-        pieces = motion_pieces(motion.label)
+        # Its approval token, decoded, gives back its segments and their starts.
+        pieces = ApprovalToken.decode(ApprovalToken.for_motion("p", motion.pieces).encode()
+                                      ).pieces
         assert [name for name, _ in pieces] == list(motion.segments)
         np.testing.assert_allclose([t for _, t in pieces], motion.starts, atol=5e-4)
         # Each segment's share of the stream is where the motion is at that time.
@@ -342,5 +343,5 @@ def test_the_scene_and_timing_caches_change_no_plan(robot, which, request, monke
     for ours, theirs in zip(plan.segments, uncached.segments, strict=True):
         np.testing.assert_array_equal(ours.path, theirs.path)
         np.testing.assert_array_equal(ours.trajectory.positions, theirs.trajectory.positions)
-    assert [m.label for m in plan.motions] == [m.label for m in uncached.motions]
+    assert [m.pieces for m in plan.motions] == [m.pieces for m in uncached.motions]
     assert plan.checks == uncached.checks

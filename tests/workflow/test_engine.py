@@ -23,9 +23,10 @@ from hrcc.wire import (
     PromptKind,
     State,
 )
+from hrcc.wire_messages import ApprovalToken
 from hrcc_server.adaptation import suggest
 from hrcc_server.drivers.results import COMM_LOST, COMPLETED, ExecutionResult
-from hrcc_server.planning.pick_place import TaskPlan, motion_pieces
+from hrcc_server.planning.pick_place import TaskPlan
 from hrcc_server.planning.results import PlanningFailure
 from hrcc_server.planning.robot import RobotModel
 from hrcc_server.twin import Twin
@@ -214,7 +215,7 @@ def test_all_yes_installs_every_target_in_sequence(real_plan):
     # Four motions per pick-and-place: lift to place run as one, without a stop between, the
     # token saying when each of its segments starts; the release is a dwell.
     assert len(executes) == 4 * 4
-    pieces = [[name for name, _ in motion_pieces(e[1].split(":", 1)[1])] for e in executes]
+    pieces = [[p.segment for p in ApprovalToken.decode(e[1]).pieces] for e in executes]
     assert pieces[:4] == [["approach_pick"], ["grasp"],
                           ["lift", "transfer", "pre_place", "place"], ["retreat"]]
     prompts = [m for t, m in published if t == "/hrcc/prompt" and m["open"]]
@@ -332,7 +333,8 @@ def test_safety_curtain_holds_until_a_human_resumes(real_plan):
 
 def test_remote_decider_ignores_decisions_for_prompts_that_are_not_open():
     reports: list[str] = []
-    decider = RemoteDecider(reports.append)
+    codes: list[str] = []
+    decider = RemoteDecider(lambda text, code: (reports.append(text), codes.append(code)))
     prompt = Prompt("approve_plan", "block-1", "plan ready")
     answers: list[Decision] = []
     asker = threading.Thread(target=lambda: answers.append(decider.ask(prompt)))
@@ -349,6 +351,7 @@ def test_remote_decider_ignores_decisions_for_prompts_that_are_not_open():
     assert "'explode' is not a choice of approve_plan" in reports[1]
     assert "JSON object" in reports[2]
     assert "no prompt is open" in reports[3]
+    assert codes == ["not_open", "not_a_choice", "malformed", "not_open"]  # what clients match
 
 
 def test_human_decision_time_is_accounted(real_plan):
@@ -396,8 +399,11 @@ def test_after_a_preview_the_same_plan_is_offered_and_approve_runs_it(real_plan)
     approval = [e for e in log if e[0] == "decision" and e[1] == PromptKind.APPROVE_PLAN][1]
     assert approval[3] == Choice.APPROVE and approval[2] == offered[1]["prompt_id"]
     executed = [e for e in log if e[0] == "execute" and e[1].startswith(approval[2])]
-    assert [e[1].split(":", 1)[1] for e in executed] == [
-        m.label for m in real_plan[1].motions if len(m.trajectory.positions) > 1]
+    sent = [ApprovalToken.decode(e[1]).motion for e in executed]
+    planned = [m for m in real_plan[1].motions if len(m.trajectory.positions) > 1]
+    assert [[p.segment for p in pieces] for pieces in sent] == [list(m.segments) for m in planned]
+    for pieces, motion in zip(sent, planned):
+        np.testing.assert_allclose([p.start for p in pieces], motion.starts, atol=5e-4)
     assert workflow.twin.is_installed("block-1")
 
     replanned = plan_prompts(published, "block-2")

@@ -52,8 +52,8 @@ def workflow_node(policy: str = "remote", robot: KinematicRobot | None = None,
 
     def make_workflow(twin, publish, journal_):
         workflow = Workflow(twin, CellPlanner(ROBOT), robot, LoggingGripper(),
-                            make_decider(policy, lambda text: workflow.status(
-                                workflow.state, text)), publish, journal_,
+                            make_decider(policy, lambda text, code: workflow.status(
+                                workflow.state, text, refusal=code)), publish, journal_,
                             settings=WorkflowSettings(gripper_dwell=0.0))
         return workflow
 
@@ -391,7 +391,7 @@ def test_a_decision_arriving_before_the_workflow_waits_for_it_is_taken_once():
     from hrcc_server.workflow.prompts import Prompt
 
     ignored: list[str] = []
-    decider = RemoteDecider(ignored.append)
+    decider = RemoteDecider(lambda text, code: ignored.append(f"{code}: {text}"))
     prompt = Prompt(PromptKind.CONFIRM_TARGET, "block-1", "install block-1 next?")
     decider.expect(prompt)  # what Workflow.ask does before it publishes
     answer = wire.decision_msg(prompt.prompt_id, "yes", "quick-client")
@@ -400,4 +400,5 @@ def test_a_decision_arriving_before_the_workflow_waits_for_it_is_taken_once():
     decision = decider.ask(prompt)
     assert (decision.prompt_id, decision.choice, decision.client) == (
         prompt.prompt_id, "yes", "quick-client")
-    assert len(ignored) == 1 and "no prompt is open" in ignored[0]
+    assert len(ignored) == 1 and ignored[0].startswith("not_open: ") and \
+        "no prompt is open" in ignored[0]

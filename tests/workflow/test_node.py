@@ -26,8 +26,9 @@ ROBOT = RobotModel.load()
 def node(policy: str = "remote") -> WorkflowNode:
     def make_workflow(twin, publish, journal):
         workflow = Workflow(twin, CellPlanner(ROBOT), KinematicRobot(ROBOT.home(2.25)),
-                            LoggingGripper(), make_decider(policy, lambda text: workflow.status(
-                                workflow.state, text)), publish, journal,
+                            LoggingGripper(), make_decider(
+                                policy, lambda text, code: workflow.status(
+                                    workflow.state, text, refusal=code)), publish, journal,
                             settings=WorkflowSettings(gripper_dwell=0.0))
         return workflow
 

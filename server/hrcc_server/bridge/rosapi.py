@@ -8,9 +8,10 @@ service it may not use.
 from __future__ import annotations
 
 import json
-import time
 from collections.abc import Callable
 from typing import Any
+
+from hrcc.ros_messages import ros_time
 
 from .bus import Bus, ServiceError
 from .names import GlobFilter, canonical_type, graph_name, same_type
@@ -160,7 +161,8 @@ class Rosapi:
     # ---- time and version
 
     def get_time(self, request: dict) -> dict:
-        sec, nanosec = divmod(time.time_ns(), 1_000_000_000)
+        now = ros_time()
+        sec, nanosec = now["sec"], now["nanosec"]
         # ROS 2 spells the fields sec/nanosec; roslibpy 2 still reads ROS 1's secs/nsecs
         return {"time": {"sec": sec, "nanosec": nanosec, "secs": sec, "nsecs": nanosec}}
 

@@ -11,6 +11,8 @@ from __future__ import annotations
 import logging
 import threading
 
+from hrcc.ros_messages import ros_time
+
 from ..logs import OneLine
 from .bus import Bus
 
@@ -33,9 +35,8 @@ class RosoutHandler(logging.Handler):
             return
         self._inside.active = True
         try:
-            sec, nanosec = divmod(int(record.created * 1e9), 1_000_000_000)
             self.bus.publish(ROSOUT_TOPIC, {
-                "stamp": {"sec": sec, "nanosec": nanosec},
+                "stamp": ros_time(record.created),
                 "level": min(50, max(10, record.levelno)),
                 "name": record.name,
                 "msg": record.getMessage(),

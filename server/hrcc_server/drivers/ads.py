@@ -22,6 +22,8 @@ from dataclasses import dataclass
 from typing import Any, Callable, Deque, Dict, List, Mapping, Optional
 
 from hrcc.errors import HrccError
+from hrcc.wire import DriverEvent
+from hrcc.wire_messages import event_msg
 from pydantic import ConfigDict
 
 from ..config import ConfigModel, parse_section
@@ -250,7 +252,7 @@ class AdsDriver(DriverBase):
 
     def safety_stop(self, reason: str = "safety signal") -> None:
         self._safety_latched = True
-        self._publisher.events.append({"event": "safety_stop", "reason": reason})
+        self._publisher.events.append(event_msg(DriverEvent.SAFETY_STOP, reason=reason))
         self._commands.append(lambda: self._motion and self._motion.follower.stop())
 
     def resume(self, approval: str) -> None:
@@ -261,14 +263,14 @@ class AdsDriver(DriverBase):
         if refusal:
             raise HrccError("cannot resume: " + refusal)
         self._safety_latched = False
-        self._publisher.events.append({"event": "resume"})
+        self._publisher.events.append(event_msg(DriverEvent.RESUME))
         self._commands.append(lambda: self._motion and self._motion.follower.resume())
 
     # -- the ADS thread --------------------------------------------------------------------
 
     def _run(self) -> None:
         note = make_current_thread_realtime(self.config.realtime_priority, self.config.cpu)
-        self._publisher.events.append({"event": "ads_thread", "scheduling": note})
+        self._publisher.events.append(event_msg(DriverEvent.ADS_THREAD, scheduling=note))
         idle_period = 1.0 / self.config.joint_state_rate_hz
         while not self._closing:
             self._run_commands()
@@ -282,7 +284,7 @@ class AdsDriver(DriverBase):
             except self._plc.error as exc:
                 if self._fault is None:
                     self._fault = "communication lost: the PLC does not answer ({})".format(exc)
-                    self._publisher.events.append({"event": "fault", "reason": self._fault})
+                    self._publisher.events.append(event_msg(DriverEvent.FAULT, reason=self._fault))
             self._wake.wait(idle_period)
             self._wake.clear()
 
@@ -325,8 +327,8 @@ class AdsDriver(DriverBase):
             self._read_actual()
         except plc.error as exc:
             self._fault = "communication lost: an ADS call failed mid-motion ({})".format(exc)
-            self._publisher.events.append({"event": "fault", "reason": self._fault})
-            self._finish(motion, COMM_LOST, self._fault, "comm_lost")
+            self._publisher.events.append(event_msg(DriverEvent.FAULT, reason=self._fault))
+            self._finish(motion, COMM_LOST, self._fault, COMM_LOST)
             return
         finally:
             if gc_was_enabled:

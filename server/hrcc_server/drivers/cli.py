@@ -20,7 +20,7 @@ from . import node  # noqa: F401  (registers the server's [driver] config sectio
 from .common import parse_host_port
 from .config import CYCLES_S, DriverConfig
 from .mapping import JointMapping
-from .results import COMM_LOST, COMPLETED
+from .results import COMM_LOST, COMPLETED, REFUSED
 from .rsi import RsiDriver
 from .trajectory import from_kuka_json
 
@@ -132,6 +132,6 @@ def run_stream(args: argparse.Namespace) -> int:
         return 0
     if result.status == COMM_LOST or result.kind == "no_session":
         raise HrccError(result.reason, exit_code=EXIT_COMMUNICATION)
-    if result.status == "refused":
+    if result.status == REFUSED:
         raise HrccError("trajectory refused: " + result.reason, exit_code=EXIT_REFUSED)
     raise HrccError("streaming ended early: " + result.reason, exit_code=EXIT_COMMUNICATION)

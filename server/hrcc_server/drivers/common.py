@@ -10,9 +10,10 @@ from typing import Any, Callable, Deque, Dict, Optional, Set, Tuple
 
 import numpy as np
 from hrcc.errors import HrccError
+from hrcc.ros_messages import joint_state
 
 from .mapping import JointMapping
-from .results import REFUSED, ExecutionResult, joint_state_message, q_vector
+from .results import REFUSED, ExecutionResult, q_vector
 from .trajectory import KukaTrajectory, from_joint_trajectory
 
 log = logging.getLogger("hrcc.drivers")
@@ -193,7 +194,7 @@ class JointStatePublisher:
             velocities = positions * 0.0
         try:
             self._publish(
-                joint_state_message(self._mapping.joint_names, positions, velocities, wall)
+                joint_state(self._mapping.joint_names, positions, velocities, wall)
             )
             self.published += 1
         except Exception:  # a subscriber's bug must not stop the robot's state stream

@@ -2,21 +2,20 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any, Dict, Optional, Sequence
 
 import numpy as np
+from hrcc.wire import ExecutionStatus
 
 PLANNING_JOINTS = (
     "joint_e1", "joint_a1", "joint_a2", "joint_a3", "joint_a4", "joint_a5", "joint_a6"
 )
 """The planning model's joint order: every ``q`` vector a driver takes or gives is in it."""
 
-COMPLETED = "completed"
-REFUSED = "refused"  # nothing moved: the reason says why
-COMM_LOST = "comm_lost"  # the controller went silent mid-motion: a new approval is needed
-ABORTED = "aborted"  # the driver was stopped mid-motion (after a controlled stop)
+# How an execution ends (``hrcc.wire.ExecutionStatus`` says what each means).
+COMPLETED, REFUSED = ExecutionStatus.COMPLETED, ExecutionStatus.REFUSED
+COMM_LOST, ABORTED = ExecutionStatus.COMM_LOST, ExecutionStatus.ABORTED
 
 
 @dataclass
@@ -59,23 +58,3 @@ def q_vector(positions: Dict[str, float], names: Sequence[str] = PLANNING_JOINTS
     """Joint values by name -> a vector in ``names`` order (the planning order by default)."""
     return np.array([positions[name] for name in names], dtype=float)
 
-
-def joint_state_message(
-    names: Sequence[str],
-    positions: Sequence[float],
-    velocities: Sequence[float],
-    stamp: float,
-    frame_id: str = "",
-) -> Dict[str, Any]:
-    """A sensor_msgs/JointState as rosbridge carries it (ROS 2 time, radians and metres)."""
-    fraction, whole = math.modf(stamp)
-    return {
-        "header": {
-            "stamp": {"sec": int(whole), "nanosec": int(fraction * 1e9)},
-            "frame_id": frame_id,
-        },
-        "name": list(names),
-        "position": [float(p) for p in positions],
-        "velocity": [float(v) for v in velocities],
-        "effort": [],
-    }

@@ -32,6 +32,8 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Deque, List, Optional, Tuple
 
 from hrcc.errors import HrccError
+from hrcc.wire import DriverEvent
+from hrcc.wire_messages import event_msg
 
 from .common import (
     ApprovalLedger,
@@ -278,7 +280,7 @@ class RsiDriver(DriverBase):
 
         Latches: a new motion is refused until :meth:`resume`."""
         self._safety_latched = True
-        self._publisher.events.append({"event": "safety_stop", "reason": reason})
+        self._publisher.events.append(event_msg(DriverEvent.SAFETY_STOP, reason=reason))
         self._commands.append(self._stop_motion)
 
     def abort(self, reason: str, kind: str) -> None:
@@ -286,7 +288,7 @@ class RsiDriver(DriverBase):
         session and return ``aborted`` with ``reason`` (``kind`` names the cause). What a
         controller's collision detection does to the motion; nothing latches (the next
         motion needs a new approval anyway). No motion running: nothing happens."""
-        self._publisher.events.append({"event": "abort", "reason": reason, "kind": kind})
+        self._publisher.events.append(event_msg(DriverEvent.ABORT, reason=reason, kind=kind))
         self._commands.append(lambda: self._abort_motion(reason, kind))
 
     def resume(self, approval: str) -> None:
@@ -303,7 +305,7 @@ class RsiDriver(DriverBase):
         if refusal:
             raise HrccError("cannot resume: " + refusal)
         self._safety_latched = False
-        self._publisher.events.append({"event": "resume"})
+        self._publisher.events.append(event_msg(DriverEvent.RESUME))
         self._commands.append(self._resume_motion)
 
     def latency_ms(self) -> List[float]:
@@ -347,7 +349,8 @@ class RsiDriver(DriverBase):
         self.realtime_note = make_current_thread_realtime(
             self.config.realtime_priority, self.config.cpu
         )
-        self._publisher.events.append({"event": "rsi_thread", "scheduling": self.realtime_note})
+        self._publisher.events.append(event_msg(DriverEvent.RSI_THREAD,
+                                                scheduling=self.realtime_note))
         sock = self._sock
         assert sock is not None
         buffer = bytearray(8192)
@@ -465,7 +468,8 @@ class RsiDriver(DriverBase):
         motion = self._motion
         if delay is not None and self._delay_seen is not None and delay > self._delay_seen:
             missed = delay - self._delay_seen
-            self._publisher.events.append({"event": "late_packets", "delay": delay, "new": missed})
+            self._publisher.events.append(event_msg(DriverEvent.LATE_PACKETS, delay=delay,
+                                                    new=missed))
             if motion is not None and motion.result is None:
                 motion.follower.rewind(missed)  # those corrections never moved the robot
         if delay is not None:
@@ -505,10 +509,9 @@ class RsiDriver(DriverBase):
         self._session_ended = self._lost = False
         self._delay_seen = delay
         self._session_live.set()
-        self._publisher.events.append(
-            {"event": "session_started", "session": self._session,
-             "reference": self.mapping.kuka_dict(actual)}
-        )
+        self._publisher.events.append(event_msg(
+            DriverEvent.SESSION_STARTED, session=self._session,
+            reference=self.mapping.kuka_dict(actual)))
 
     def _end_session(self) -> None:
         self._session_ended, self._lost = True, False
@@ -523,7 +526,8 @@ class RsiDriver(DriverBase):
         if self._motion is not None:
             self._lose_motion(gap)
         elif not self._session_ended:
-            self._publisher.events.append({"event": "controller_silent", "after_s": round(gap, 3)})
+            self._publisher.events.append(event_msg(DriverEvent.CONTROLLER_SILENT,
+                                                    after_s=round(gap, 3)))
         if self._session_ended:
             self._reference = None  # its next datagram is a new RSI_ON
         else:
@@ -536,13 +540,13 @@ class RsiDriver(DriverBase):
             "in order " if heard else "", gap, self.config.comm_timeout_s
         )
         self._fault = "communication lost: " + reason
-        self._publisher.events.append({"event": "fault", "reason": self._fault})
+        self._publisher.events.append(event_msg(DriverEvent.FAULT, reason=self._fault))
         motion = self._motion
         self._motion = None
         self._lost = True
         self._session_live.clear()
         if motion is not None:
-            self._finish(motion, COMM_LOST, self._fault, kind="comm_lost")
+            self._finish(motion, COMM_LOST, self._fault, kind=COMM_LOST)
 
     def _on_foreign(self, sender: Any) -> None:
         """A datagram from an address other than the configured controller's: counted, and
@@ -554,16 +558,15 @@ class RsiDriver(DriverBase):
             LOG.warning("RSI: ignored %d datagram(s) from %s: only the controller at %s is "
                         "answered ([driver] controller_address)", self.foreign, where,
                         self.config.controller_host)
-            self._publisher.events.append({"event": "foreign_sender", "count": self.foreign,
-                                           "sender": where})
+            self._publisher.events.append(event_msg(DriverEvent.FOREIGN_SENDER,
+                                                    count=self.foreign, sender=where))
 
     def _on_garbage(self, exc: MalformedDatagram, sender: Any) -> None:
         self.garbage += 1
         if self.garbage == 1 or self.garbage % 1000 == 0:
-            self._publisher.events.append(
-                {"event": "garbage", "count": self.garbage, "reason": str(exc),
-                 "sender": "{}:{}".format(*sender[:2])}
-            )
+            self._publisher.events.append(event_msg(
+                DriverEvent.GARBAGE, count=self.garbage, reason=str(exc),
+                sender="{}:{}".format(*sender[:2])))
 
     def _finish(
         self,

@@ -13,6 +13,7 @@ from typing import Any, Mapping, Optional, Sequence
 
 import numpy as np
 from hrcc.errors import HrccError
+from hrcc.ros_messages import seconds_of
 
 from .mapping import JointMapping
 
@@ -67,9 +68,7 @@ def _hermite(
 def _seconds(value: Any, where: str) -> float:
     if isinstance(value, Mapping):
         try:
-            return float(value.get("sec", value.get("secs", 0))) + 1e-9 * float(
-                value.get("nanosec", value.get("nsecs", 0))
-            )
+            return seconds_of(value)
         except (TypeError, ValueError):
             raise HrccError("{}: time_from_start {!r} is not a time".format(where, value)) from None
     try:

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 from hrcc.frames import translation_matrix
+from hrcc.wire_messages import ApprovalToken, TokenPurpose
 
 from ..perception.fusion import FusionSettings, ScanResult, fuse
 from ..perception.scan import Scanner
@@ -109,7 +110,8 @@ class BiasedWorkflow(Workflow):
     def move_to_extra_view(self, q: np.ndarray) -> None:
         """An extra scan view the uncertainty-aware scan asked for (approved with the scan)."""
         self.extra_views += 1
-        self._move(q, f"more-views:scan{self.extra_views}", "scan")
+        self._move(q, ApprovalToken("more-views", TokenPurpose.SCAN, index=self.extra_views),
+                   "scan")
 
     extra_views = 0
 

@@ -17,8 +17,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from hrcc import wire
-from hrcc.errors import HrccError
+from hrcc.errors import HrccError, SchemaError
 from hrcc.twin_view import merge_meshes
+from hrcc.wire_messages import Status
 from hrcc_rhino.client import HrccClient, parse_url
 
 LOG = logging.getLogger("hrcc.gui")
@@ -32,8 +33,6 @@ Change = Callable[[str], None]
 # bridge sends every second message of the 16 ms /joint_states stream (a message within the
 # period of the last one sent is dropped, as in rosbridge), halving decoding and drawing.
 ROBOT_DRAW_PERIOD_MS = 25
-# Billboard messages that answer a decision with a no (workflow/deciders.py, engine.py).
-REFUSALS = ("decision ignored", "adjustment refused", "is not a Target left")
 
 
 @dataclass
@@ -182,8 +181,8 @@ class TwinFeed:
             if msg.get("state") == wire.State.PREVIEWING and was != wire.State.PREVIEWING:
                 self.state.preview = {}  # a new preview: not the last one's final pose
             self.state.status = msg
-            if any(word in str(msg.get("message", "")) for word in REFUSALS):
-                self.state.refusals.append(str(msg["message"]))
+            if _refusal(msg) is not None:  # a decision not taken: its code, never its prose
+                self.state.refusals.append(str(msg.get("message", "")))
         self.on_change("status")
 
     def _on_prompt(self, msg: Message) -> None:
@@ -251,3 +250,12 @@ class TwinFeed:
         if not prompt or not prompt.get("open"):
             raise HrccError("no question is open")
         return connection.decide(prompt, choice, target, translation, rotation_deg, client=client)
+
+
+def _refusal(msg: Message) -> wire.DecisionRefusal | None:
+    """The reason code of a status that refuses a decision (None: a status like any other,
+    or one this GUI cannot read, which it draws as it is)."""
+    try:
+        return Status.from_msg(msg).refusal
+    except SchemaError:
+        return None

@@ -11,9 +11,11 @@ from enum import IntEnum
 from typing import Any, Sequence
 
 import numpy as np
+from hrcc import ros_messages
+from hrcc.ros_messages import header
 from scipy.spatial.transform import Rotation
 
-from ..ros_view import pose_msg, stamp
+from ..ros_view import pose_msg
 
 Msg = dict[str, Any]
 
@@ -64,12 +66,7 @@ def error_code(code: ErrorCode = ErrorCode.SUCCESS, message: str = "") -> Msg:
     return {"val": int(code), "message": message, "source": SOURCE}
 
 
-def header(frame_id: str = "world") -> Msg:
-    return {"stamp": stamp(), "frame_id": frame_id}
-
-
-def duration(seconds: float) -> Msg:
-    return {"sec": int(seconds), "nanosec": int(round((seconds % 1) * 1e9)) % 1_000_000_000}
+duration = ros_messages.ros_duration
 
 
 def seconds(value: Any, default: float) -> float:
@@ -77,9 +74,7 @@ def seconds(value: Any, default: float) -> float:
     ``secs``/``nsecs``, which compas_fab sends)."""
     if not isinstance(value, dict):
         return default
-    sec = value.get("sec", value.get("secs", 0)) or 0
-    nsec = value.get("nanosec", value.get("nsecs", 0)) or 0
-    total = float(sec) + float(nsec) * 1e-9
+    total = ros_messages.seconds_of(value)
     return total if total > 0 else default
 
 
@@ -108,8 +103,7 @@ def pose_stamped(matrix: np.ndarray, frame_id: str = "world") -> Msg:
 
 
 def joint_state(names: Sequence[str], positions: Sequence[float]) -> Msg:
-    return {"header": header(), "name": list(names),
-            "position": [float(v) for v in positions], "velocity": [], "effort": []}
+    return ros_messages.joint_state(names, positions, frame_id="world")
 
 
 def multi_dof_joint_state() -> Msg:

@@ -10,6 +10,7 @@ from functools import lru_cache
 from typing import Any
 
 import numpy as np
+from hrcc import ros_messages
 
 from ..planning.scene import PlanningScene
 from ..ros_view import pose_msg
@@ -30,8 +31,7 @@ IDENTITY_POSE = pose_msg(np.eye(4))  # built once: every scene message carries i
 
 def collision_object(name: str, vertices: np.ndarray, faces: np.ndarray, pose: np.ndarray,
                      geometry: bool, frame_id: str = "world") -> Msg:
-    mesh = {"triangles": [{"vertex_indices": [int(i) for i in f]} for f in faces],
-            "vertices": [{"x": float(x), "y": float(y), "z": float(z)} for x, y, z in vertices]}
+    mesh = ros_messages.mesh(vertices.tolist(), faces.tolist())
     identity = IDENTITY_POSE
     return {"header": header(frame_id), "pose": pose_msg(pose), "id": name,
             "type": {"key": "", "db": ""}, "primitives": [], "primitive_poses": [],
@@ -59,9 +59,8 @@ def twin_objects(twin: PlanningScene, geometry: bool) -> tuple[Msg, ...]:
 
 
 def empty_scene(robot_model_name: str) -> Msg:
-    return {"name": "hrcc", "robot_state": {"joint_state": {"header": header(), "name": [],
-                                                            "position": [], "velocity": [],
-                                                            "effort": []},
+    no_joints = ros_messages.joint_state([], [], frame_id="world")
+    return {"name": "hrcc", "robot_state": {"joint_state": no_joints,
                                             "multi_dof_joint_state": {
                                                 "header": header(), "joint_names": [],
                                                 "transforms": [], "twist": [], "wrench": []},

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 import trimesh
+from hrcc import ros_messages
 from hrcc.frames import invert
 from hrcc.schema import Role
 
@@ -62,8 +63,10 @@ def primitive_mesh(primitive: Msg) -> trimesh.Trimesh:
 
 
 def mesh_of(mesh: Msg) -> trimesh.Trimesh:
-    vertices = [[float(v.get(k, 0.0)) for k in "xyz"] for v in mesh.get("vertices", [])]
-    faces = [list(t.get("vertex_indices", [])) for t in mesh.get("triangles", [])]
+    try:
+        vertices, faces = ros_messages.mesh_arrays(mesh)
+    except (KeyError, TypeError, ValueError, OverflowError):
+        raise MoveItError(ErrorCode.INVALID_OBJECT_NAME, "a malformed shape_msgs/Mesh") from None
     if not vertices or not faces:
         raise MoveItError(ErrorCode.INVALID_OBJECT_NAME, "a mesh needs vertices and triangles")
     return trimesh.Trimesh(np.asarray(vertices, float), np.asarray(faces, np.int64), process=False)

@@ -9,6 +9,7 @@ from typing import Annotated, Any, Mapping, Optional
 
 import cv2
 import numpy as np
+from hrcc.ros_messages import ZERO_TIME
 from pydantic import AfterValidator, Field
 from pydantic.dataclasses import dataclass
 
@@ -90,7 +91,7 @@ class CameraModel:
         p = np.zeros((3, 4))
         p[:3, :3] = k
         return {
-            "header": {"stamp": stamp or {"sec": 0, "nanosec": 0}, "frame_id": frame_id},
+            "header": {"stamp": stamp or dict(ZERO_TIME), "frame_id": frame_id},
             "height": self.height,
             "width": self.width,
             "distortion_model": "plumb_bob",

@@ -14,6 +14,7 @@ from typing import Any, Callable, Mapping, Optional, Sequence, Union
 import cv2
 import numpy as np
 from hrcc.errors import HrccError
+from hrcc.ros_messages import header, ros_time
 
 from .camera import CameraModel
 from .synthetic import SyntheticCamera
@@ -162,16 +163,10 @@ def encode_compressed_image(
     if not ok:
         raise SourceError(f"cannot encode a frame as {image_format}")
     return {
-        "header": {"stamp": ros_time(stamp), "frame_id": frame_id},
+        "header": header(frame_id, stamp),
         "format": image_format,
         "data": base64.b64encode(encoded.tobytes()).decode("ascii"),
     }
-
-
-def ros_time(seconds: Optional[float] = None) -> dict:
-    seconds = time.time() if seconds is None else seconds
-    sec = int(seconds)
-    return {"sec": sec, "nanosec": int(round((seconds - sec) * 1e9)) % 1_000_000_000}
 
 
 def connect_rosbridge(host: str, port: int, timeout: float = 10.0):

@@ -59,6 +59,8 @@ from hrcc.frames import as_rigid, invert, rotation_matrix, translation_matrix
 from hrcc.model import MeshData
 from hrcc.schema import Role
 from hrcc.stacks import MaterialStack
+from hrcc.wire import GripperCommand
+from hrcc.wire_messages import MotionPiece
 
 from .cartesian import CartesianOptions, plan_cartesian
 from .kinematics import IKOptions, InverseKinematics
@@ -226,7 +228,7 @@ class PlannedSegment:
     name: str
     path: np.ndarray  # (n, 7) validated joint waypoints
     trajectory: Trajectory
-    gripper: Optional[str] = None  # 'open' / 'close' at the end of the segment, or None
+    gripper: Optional[GripperCommand] = None  # at the end of the segment, or None
     planner: str = ""  # 'direct', 'raised via', 'RRTConnect', ..., 'cartesian', 'dwell'
     planning_time_s: float = 0.0
     checks: int = 0
@@ -244,41 +246,20 @@ class Motion:
     segments: Tuple[str, ...]
     trajectory: Trajectory
     starts: Tuple[float, ...]  # s from the motion's start at which each segment begins
-    gripper: Optional[str] = None
+    gripper: Optional[GripperCommand] = None
     # s of each junction the next segment starts before the previous one ends (0: the robot
     # stops there); the blended states are the first of the next segment's share.
     overlaps: Tuple[float, ...] = ()
 
     @property
-    def label(self) -> str:
-        """The segments' names joined by ``+``, each after the first with its start time
-        (``lift+transfer@0.812+pre_place@4.316+place@4.980``): what the approval token of its
-        execution ends with; ``motion_pieces`` reads it back."""
-        return "+".join([self.segments[0]] + [f"{name}@{start:.3f}" for name, start in
-                                              zip(self.segments[1:], self.starts[1:])])
-
-
-def motion_pieces(label: str) -> List[Tuple[str, float]]:
-    """(segment, start time in s) of each segment of a ``Motion.label``; anything else (a
-    plain segment name) is one piece starting at 0."""
-    pieces = []
-    for piece in label.split("+"):
-        name, _, start = piece.partition("@")
-        try:
-            pieces.append((name, float(start) if start else 0.0))
-        except ValueError:
-            return [(label, 0.0)]
-    return pieces if all(start >= 0 for _, start in pieces) else [(label, 0.0)]
-
-
-def approved_pieces(approval: str) -> List[Tuple[str, float]]:
-    """``motion_pieces`` of the motion approved as ``approval``: the workflow sends the driver
-    ``<prompt id>:<label>``."""
-    return motion_pieces(approval.rsplit(":", 1)[-1])
+    def pieces(self) -> Tuple[MotionPiece, ...]:
+        """Each segment with its start (s): what the approval token of its execution carries
+        (``hrcc.wire_messages.ApprovalToken``), so a simulated cell knows the phase it is in."""
+        return tuple(MotionPiece(name, start) for name, start in zip(self.segments, self.starts))
 
 
 def piece_at(pieces: Sequence[Tuple[str, float]], seconds: float) -> int:
-    """Index of the piece (``motion_pieces``) the motion is in ``seconds`` after its start."""
+    """Index of the piece (``Motion.pieces``) the motion is in ``seconds`` after its start."""
     return max(0, bisect_right([start for _, start in pieces], seconds) - 1)
 
 
@@ -433,7 +414,8 @@ PHASE_OF = {
     "approach_pick": "approach", "grasp": "grasp", "lift": "lift", "transfer": "held",
     "pre_place": "place", "place": "place", "release": "place", "retreat": "released",
 }
-GRIPPER_AT_END = {"approach_pick": "open", "grasp": "close", "release": "open"}
+GRIPPER_AT_END = {"approach_pick": GripperCommand.OPEN, "grasp": GripperCommand.CLOSE,
+                  "release": GripperCommand.OPEN}
 
 
 class _TaskScene:

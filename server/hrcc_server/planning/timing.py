@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
+from hrcc.ros_messages import ros_duration
 
 from .robot import RobotModel
 from .smoothing import Curve, distinct, sharp_curves, smooth_path
@@ -805,12 +806,6 @@ def piecewise_time_parameterize(
     return PiecewiseTrajectory(names, waypoints, knots, s, sdot, t)
 
 
-def duration_msg(seconds: float) -> Dict[str, int]:
-    """builtin_interfaces/Duration: whole seconds and nanoseconds (0 <= nanosec < 1e9)."""
-    total = int(round(seconds * 1e9))
-    return {"sec": total // 1_000_000_000, "nanosec": total % 1_000_000_000}
-
-
 def joint_trajectory_message(
     joint_names: Sequence[str],
     times: np.ndarray,
@@ -825,7 +820,7 @@ def joint_trajectory_message(
             "velocities": velocities[k].tolist(),
             "accelerations": accelerations[k].tolist(),
             "effort": [],
-            "time_from_start": duration_msg(float(times[k])),
+            "time_from_start": ros_duration(float(times[k])),
         }
         for k in range(len(times))
     ]

@@ -12,6 +12,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from hrcc.ros_messages import seconds_of
 
 from ..drivers.results import COMPLETED, PLANNING_JOINTS, REFUSED, ExecutionResult
 
@@ -44,8 +45,7 @@ class KinematicRobot:
         return None
 
     def completed(self, joint_trajectory_msg: dict[str, Any]) -> ExecutionResult:
-        stamp = joint_trajectory_msg["points"][-1]["time_from_start"]
-        self.motion_time += stamp["sec"] + stamp["nanosec"] * 1e-9
+        self.motion_time += seconds_of(joint_trajectory_msg["points"][-1]["time_from_start"])
         self.executed += 1
         return ExecutionResult(COMPLETED, final_positions=dict(zip(PLANNING_JOINTS, self.q)))
 

@@ -16,16 +16,18 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
+from hrcc.errors import SchemaError
 from hrcc.examples import STUD_SIZE
 from hrcc.frames import translation_matrix
 from hrcc.model import Component
+from hrcc.wire_messages import ApprovalToken, MotionPiece, TokenPurpose
 
 from ..drivers.config import DriverConfig
 from ..drivers.guarded import GuardedPlace, GuardResult, run_guarded
 from ..drivers.mapping import JointMapping
 from ..drivers.results import ABORTED, PLANNING_JOINTS, ExecutionResult
 from ..drivers.rsi_protocol import RobParser, rob_datagram
-from ..planning.pick_place import approved_pieces, piece_at
+from ..planning.pick_place import piece_at
 from ..planning.robot import RobotModel
 from ..planning.timing import STREAM_PERIOD
 from .arm_chain import arm_chain
@@ -67,17 +69,26 @@ def true_tcp(robot: RobotModel, drawn: DrawnErrors) -> Callable[[np.ndarray], np
     return tcp
 
 
+def approved_token(approval: str) -> ApprovalToken:
+    """The token the motion was approved with; text that is none (a driver refuses it
+    anyway) as a motion of one unnamed piece."""
+    try:
+        return ApprovalToken.decode(approval)
+    except SchemaError:
+        return ApprovalToken.for_motion("unapproved", [MotionPiece("unapproved", 0.0)])
+
+
 def phase_of(approval: str) -> str:
     """What the robot is doing in a motion approved as ``approval``: the plan segment's name
-    the workflow appends (``<prompt id>:<segment>``); of a motion through several segments
-    (``pick_place.Motion.label``), the first one's (the phase it starts in)."""
-    return approved_pieces(approval)[0][0]
+    (``ApprovalToken.pieces``); of a motion through several segments, the first one's (the
+    phase it starts in)."""
+    return approved_token(approval).pieces[0].segment
 
 
 class PhysicsRobot(KinematicRobot):
     """Executes trajectories in the physics, one 4 ms point after another.
 
-    Scan moves (approvals ending ``:scanN``) carry nothing and go through free space: the
+    Scan moves (``TokenPurpose.SCAN``) carry nothing and go through free space: the
     robot is put at their end without simulating the way (it saves most of the motion time).
     """
 
@@ -134,7 +145,7 @@ class PhysicsRobot(KinematicRobot):
         points = joint_points(joint_trajectory_msg)
         self.drawn.new_motion()
         self.physics.phase = phase_of(approval)
-        if ":scan" in approval:
+        if approved_token(approval).purpose is TokenPurpose.SCAN:
             self.physics.stand_at(points[-1])
             self.q = points[-1]
             return self.completed(joint_trajectory_msg)
@@ -162,11 +173,11 @@ def stopped_by(failure: Failure) -> ExecutionResult:
 class _Phased(Sequence):
     """A motion's points; reading one puts the physics in the phase of the plan segment it
     belongs to (a motion that runs several segments without stopping says when each starts:
-    ``pick_place.Motion.label``, the approval's last part)."""
+    ``ApprovalToken.pieces``)."""
 
     def __init__(self, points: np.ndarray, approval: str, physics: PhysicsSite) -> None:
         self.points, self.physics = points, physics
-        self.pieces = approved_pieces(approval)
+        self.pieces = approved_token(approval).pieces
 
     def __len__(self) -> int:
         return len(self.points)

@@ -37,10 +37,10 @@ from ..bridge import Bus
 from ..drivers.mapping import JointMapping
 from ..drivers.node import DriverNode
 from ..drivers.results import ABORTED, COMPLETED, PLANNING_JOINTS, ExecutionResult
-from ..planning.pick_place import approved_pieces, piece_at
+from ..planning.pick_place import piece_at
 from .errors import DrawnErrors
 from .physics import CYCLE, Failure, PhysicsSite
-from .physics_cell import PhysicsGripper, phase_of, stop_reason, stopped_by
+from .physics_cell import PhysicsGripper, approved_token, phase_of, stop_reason, stopped_by
 from .site import SimulatedSite
 
 LOG = logging.getLogger("hrcc.physics")
@@ -147,7 +147,7 @@ class ServedPhysics:
     def _phase_until(self, cycle: int, count: int) -> int:
         """Set the physics' phase for controller cycle ``cycle``; how many of the next
         ``count`` cycles share it. A motion running several segments says when each starts
-        (its label: ``pick_place.approved_pieces``), counted from the motion's first cycle."""
+        (``ApprovalToken.pieces``), counted from the motion's first cycle."""
         if not self._moving or len(self._pieces) < 2:
             return count
         elapsed = (cycle - self._motion_first) * CYCLE
@@ -206,7 +206,7 @@ class ServedPhysics:
     def execute(self, joint_trajectory_msg: dict[str, Any], approval: str) -> ExecutionResult:
         with self._lock:
             self.catch_up()
-            self._pieces = approved_pieces(approval)
+            self._pieces = approved_token(approval).pieces
             self.physics.phase = phase_of(approval)
             self._motion_first = self._seen  # the stream's cycles from here are the motion's
             self.drawn.new_motion()

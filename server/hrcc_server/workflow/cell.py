@@ -16,6 +16,7 @@ import numpy as np
 from hrcc.frames import invert
 from hrcc.model import Component
 from hrcc.stacks import item_in_grip
+from hrcc.wire import GripperCommand
 
 from ..planning.kinematics import InverseKinematics
 from ..planning.motion import MotionChecker, MotionOptions, plan_motion
@@ -40,10 +41,10 @@ class LoggingGripper:
         self.actions: list[str] = []
 
     def close(self, target: Component, world_T_tcp: np.ndarray) -> None:
-        self.actions.append(f"close {target.id}")
+        self.actions.append(f"{GripperCommand.CLOSE} {target.id}")
 
     def open(self, world_T_tcp: np.ndarray) -> None:
-        self.actions.append("open")
+        self.actions.append(GripperCommand.OPEN.value)
 
     def put_back(self, target: Component) -> None:
         self.actions.append(f"put back {target.id} (by hand)")

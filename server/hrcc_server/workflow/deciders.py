@@ -24,9 +24,12 @@ from typing import Any, Protocol
 from hrcc import wire
 from hrcc.adjust import parse_adjustment, parse_vector
 from hrcc.errors import HrccError
-from hrcc.wire import Choice, PromptKind
+from hrcc.wire import Choice, DecisionRefusal, PromptKind
 
 from .prompts import Decision, DecisionError, Prompt, default_decision, parse_decision
+
+# Where a refused decision is reported: the status line's text and the reason code with it.
+Report = Callable[[str, DecisionRefusal], None]
 
 POLICIES = ("auto", "terminal", "remote")
 # The auto policy retries a fault this many times in a row, then aborts the task: a fault that
@@ -73,7 +76,7 @@ class AutoDecider:
 class RemoteDecider:
     """Decisions from the bus; ``offer(msg)`` is the ``/hrcc/decision`` subscriber."""
 
-    def __init__(self, report: Callable[[str], None] = lambda text: None,
+    def __init__(self, report: Report = lambda text, code: None,
                  self_approval: bool = False) -> None:
         self._report = report
         self.self_approval = self_approval
@@ -89,7 +92,7 @@ class RemoteDecider:
                 decision = parse_decision(msg, self._open)
                 self._check_approver(decision)
             except DecisionError as exc:
-                self._report(f"decision ignored: {exc}")
+                self._report(f"decision ignored: {exc}", exc.code)
                 return
             self._open = None  # one answer per prompt: later ones are "not open"
         self._answers.put(decision)
@@ -103,7 +106,7 @@ class RemoteDecider:
             raise DecisionError(
                 f"{decision.client!r} requested this motion and may not approve it too: "
                 f"another credentialed client must ({wire.Refusal.SELF_APPROVAL}; "
-                "--allow-self-approval permits it)")
+                "--allow-self-approval permits it)", DecisionRefusal.SELF_APPROVAL)
 
     def expect(self, prompt: Prompt) -> None:
         """Open ``prompt`` for answers before it is published: a client quick to answer
@@ -201,7 +204,7 @@ def _terminal_msg(prompt: Prompt, text: str) -> dict[str, Any]:
     return msg
 
 
-def make_decider(policy: str, report: Callable[[str], None] = lambda text: None,
+def make_decider(policy: str, report: Report = lambda text, code: None,
                  self_approval: bool = False):
     if policy == "auto":
         return AutoDecider()

@@ -27,12 +27,13 @@ from enum import Enum
 from typing import Any
 
 import numpy as np
-from hrcc import wire
+from hrcc import ros_messages, wire
 from hrcc.adjust import AdjustLimits, adjustment_problems
 from hrcc.frames import adjusted_pose, frame_data_from_matrix, invert
 from hrcc.model import Component
 from hrcc.records import AsBuiltRecord, utc_now
-from hrcc.wire import AsBuiltSource, Choice, PromptKind, State
+from hrcc.wire import AsBuiltSource, Choice, GripperCommand, PromptKind, State, TaskOutcome
+from hrcc.wire_messages import ApprovalToken, Status, TokenPurpose
 
 from ..adaptation import DEFAULT_TOLERANCE, Suggestion, suggest
 from ..drivers.guarded import GuardLimits
@@ -104,7 +105,7 @@ class TaskAborted(Exception):
 @dataclass
 class TargetResult:
     target: str
-    status: str  # installed, manual, skipped
+    status: TaskOutcome
     record: AsBuiltRecord | None = None
     suggestion: Suggestion | None = None
 
@@ -118,7 +119,8 @@ class TaskReport:
 
     @property
     def success(self) -> bool:
-        return not self.aborted and all(r.status in ("installed", "manual") for r in self.results)
+        return not self.aborted and all(r.status in (TaskOutcome.INSTALLED, TaskOutcome.MANUAL)
+                                       for r in self.results)
 
 
 class Publisher:
@@ -173,13 +175,13 @@ class Workflow:
 
     # -- the bus side --------------------------------------------------------------------
 
-    def status(self, state: State, message: str, target: str = "") -> None:
+    def status(self, state: State, message: str, target: str = "",
+               refusal: wire.DecisionRefusal | None = None) -> None:
         self.state = state
         total = len([t for t in self.twin.targets() if t.related])
-        self.last_status = {
-            "state": state, "message": message, "target": target,
-            "installed": total - len(self.twin.remaining_targets()), "total": total,
-            "stamp": utc_now()}
+        self.last_status = Status(state, message, target,
+                                  total - len(self.twin.remaining_targets()), total, utc_now(),
+                                  refusal).to_msg()
         self.publish(wire.STATUS_TOPIC, self.last_status)
         LOG.info("%s %s %s", state, target, message)
 
@@ -249,7 +251,7 @@ class Workflow:
                     break
                 result = self.install(remaining)
                 report.results.append(result)
-                if result.status == "skipped":
+                if result.status == TaskOutcome.SKIPPED:
                     skipped.add(result.target)
                     self.twin.skip(result.target)
         except (TaskAborted, DeciderClosed) as exc:
@@ -295,7 +297,8 @@ class Workflow:
             self.status(State.IDLE, f"the {source} motion was declined")
             return False
         self.status(State.EXECUTING, f"executing the approved {source} motion")
-        ok = self._execute(trajectory.to_joint_trajectory(), decision.prompt_id, source)
+        ok = self._execute(trajectory.to_joint_trajectory(),
+                           ApprovalToken(decision.prompt_id), source)
         if ok:
             self.status(State.IDLE, f"the {source} motion is done")
         return ok
@@ -316,7 +319,8 @@ class Workflow:
         visited = iter(range(len(views)))
 
         def move_to(q: np.ndarray) -> None:
-            self._move(q, f"{approval}:scan{next(visited)}", "scan")
+            token = ApprovalToken(approval, TokenPurpose.SCAN, index=next(visited))
+            self._move(q, token, "scan")
 
         try:
             with self.account.measure("compute", "scan"):  # detection and fusion
@@ -389,7 +393,7 @@ class Workflow:
             if chosen is None:
                 self.status(State.CONFIRM_TARGET, f"{decision.target!r} is not a Target left to "
                             f"install; choose one of {', '.join(t.id for t in remaining)}",
-                            target.id)
+                            target.id, wire.DecisionRefusal.UNKNOWN_TARGET)
                 continue
             target = chosen
 
@@ -413,7 +417,8 @@ class Workflow:
         problems = adjustment_problems(adjusted, base.frame, target.mesh.vertices,
                                        target.grip_frame, self.settings.adjust_limits())
         if problems:
-            self.status(State.ACCEPT_SUGGESTION, f"adjustment refused: {problems[0]}", target.id)
+            self.status(State.ACCEPT_SUGGESTION, f"adjustment refused: {problems[0]}", target.id,
+                        wire.DecisionRefusal.ADJUSTMENT_LIMITS)
             return None
         out = Suggestion(target.id, adjusted, suggestion.design_frame,
                          [*suggestion.reasons, f"adjusted by {decision.client}: "
@@ -429,17 +434,17 @@ class Workflow:
         while True:
             plan = self._plan_until_ok(target, suggestion)
             if plan is None:
-                return TargetResult(target.id, "skipped", suggestion=suggestion)
+                return TargetResult(target.id, TaskOutcome.SKIPPED, suggestion=suggestion)
             plan_id = uuid.uuid4().hex[:12]
             decision = self._approve(target, plan, plan_id)
             if decision.choice == Choice.REPLAN:
                 continue  # _plan takes the next seed: a different motion
             outcome = self._run_plan(target, plan, decision.prompt_id, plan_id)
             if outcome is not None:
-                return TargetResult(target.id, "installed", outcome, suggestion)
+                return TargetResult(target.id, TaskOutcome.INSTALLED, outcome, suggestion)
             why, data = self._execution_failure
             if self._fault(target, f"execution did not complete: {why}", data) == Choice.SKIP:
-                return TargetResult(target.id, "skipped", suggestion=suggestion)
+                return TargetResult(target.id, TaskOutcome.SKIPPED, suggestion=suggestion)
 
     def _plan_until_ok(self, target: Component, suggestion: Suggestion) -> TaskPlan | None:
         """A plan, after up to ``max_plan_attempts`` seeds per round; between rounds the human
@@ -541,8 +546,8 @@ class Workflow:
             end = plan.segment(motion.segments[-1]).path[-1]
             trajectory = motion.trajectory if vision is None else vision.trajectory(motion)
             if len(motion.trajectory.positions) > 1:
-                if not self._execute(trajectory.to_joint_trajectory(),
-                                     f"{approval}:{motion.label}", target.id):
+                token = ApprovalToken.for_motion(approval, motion.pieces)
+                if not self._execute(trajectory.to_joint_trajectory(), token, target.id):
                     if holding:  # a person takes the item out of the jaws, back to its stack
                         self.gripper.put_back(target)
                     self._log(EventKind.EXECUTION_FINISHED,
@@ -559,7 +564,7 @@ class Workflow:
             if motion.gripper:
                 with self.account.measure("execution", target.id):
                     q = self.driver.current_q()
-                    if motion.gripper == "close":
+                    if motion.gripper == GripperCommand.CLOSE:
                         self.gripper.close(target, self.planner.fk(q))
                         holding = True
                         if vision is not None:  # vision21: the held item in the jaws
@@ -622,7 +627,7 @@ class Workflow:
         record = AsBuiltRecord(target.id, frame, AsBuiltSource.MANUAL, note=why)
         self.gripper.placed_by_hand(target, frame)
         self._commit(target, record, "installed by hand", frame)
-        return TargetResult(target.id, "manual", record)
+        return TargetResult(target.id, TaskOutcome.MANUAL, record)
 
     def _interrupted(self, target_id: str) -> TargetResult | None:
         """A restart cut this Target's execution short: read the robot, ask the human."""
@@ -636,10 +641,10 @@ class Workflow:
         if decision.choice == Choice.MANUAL:
             return self._manual(target, target.grip_frame, "recorded by hand after a restart")
         if decision.choice == Choice.SKIP:
-            return TargetResult(target_id, "skipped")
+            return TargetResult(target_id, TaskOutcome.SKIPPED)
         return None  # retry: it is still a remaining Target
 
-    def _move(self, goal: np.ndarray, approval: str, why: str) -> None:
+    def _move(self, goal: np.ndarray, approval: ApprovalToken, why: str) -> None:
         with self.account.measure("compute", why):
             move = self.planner.move(self.twin, self.driver.current_q(), goal, self._seed)
         if not move.ok or move.trajectory is None:
@@ -647,16 +652,17 @@ class Workflow:
         if not self._execute(move.trajectory.to_joint_trajectory(), approval, why):
             raise TaskAborted(f"{why}: the motion did not complete")
 
-    def _execute(self, trajectory_msg: dict[str, Any], approval: str, target: str) -> bool:
+    def _execute(self, trajectory_msg: dict[str, Any], approval: ApprovalToken,
+                 target: str) -> bool:
         """Stream one approved trajectory, holding on the safety curtain until a human
         resumes. True when it completed."""
         with self.account.measure("execution", target), ThreadPoolExecutor(1) as pool:
-            running = pool.submit(self.driver.execute, trajectory_msg, approval)
+            running = pool.submit(self.driver.execute, trajectory_msg, approval.encode())
             running.add_done_callback(lambda _: self._notify())
             holds = 0
             while self._curtain_before_end(running):
                 holds += 1
-                self._safety_hold(target, f"{approval}:resume{holds}")
+                self._safety_hold(target, approval, holds)
             try:
                 result: ExecutionResult = running.result()
             except Exception as exc:  # noqa: BLE001 - a driver error is a fault, not a crash
@@ -679,7 +685,7 @@ class Workflow:
             self._changed.wait_for(lambda: running.done() or self._curtain_interrupted)
         return not running.done()
 
-    def _safety_hold(self, target: str, token: str) -> None:
+    def _safety_hold(self, target: str, token: ApprovalToken, hold: int) -> None:
         """The one place the curtain stops the robot: it holds until the curtain is clear and
         a human resumes (asked again if the curtain broke again meanwhile)."""
         self.driver.safety_stop("safety curtain interrupted")
@@ -693,7 +699,7 @@ class Workflow:
             if not self._curtain_interrupted:
                 break
             self.status(State.SAFETY_HOLD, "the curtain is interrupted again", target)
-        self.driver.resume(f"{token}:{decision.prompt_id}")
+        self.driver.resume(token.resumed(hold, decision.prompt_id).encode())
         self.status(State.EXECUTING, f"resumed by {decision.client}", target)
 
 
@@ -711,8 +717,8 @@ def level(pose: np.ndarray) -> np.ndarray:
 def held_interval(plan: Any) -> tuple[float, float]:
     """Plan time (s) from the jaws closing to their opening: while the item is held."""
     events = plan.gripper_events()
-    closes = [t for t, action in events if action == "close"]
-    opens = [t for t, action in events if action == "open"]
+    closes = [t for t, action in events if action == GripperCommand.CLOSE]
+    opens = [t for t, action in events if action == GripperCommand.OPEN]
     if not closes:
         return math.inf, math.inf
     start = closes[0] + plan.gripper_dwell
@@ -720,8 +726,4 @@ def held_interval(plan: Any) -> tuple[float, float]:
 
 
 def joint_state(names: Sequence[str], q: Sequence[float]) -> dict[str, Any]:
-    now = time.time()
-    return {"header": {"stamp": {"sec": int(now), "nanosec": int((now % 1) * 1e9)},
-                       "frame_id": "world"},
-            "name": list(names), "position": [float(v) for v in q], "velocity": [],
-            "effort": []}
+    return ros_messages.joint_state(names, q, frame_id="world")

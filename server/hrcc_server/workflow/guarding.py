@@ -16,8 +16,9 @@ import time
 from typing import Any, Callable
 
 import numpy as np
-from hrcc import wire
+from hrcc import ros_messages, wire
 from hrcc.model import Component
+from hrcc.wire_messages import ApprovalToken, TokenPurpose
 
 from ..drivers.guarded import GuardedPlace, GuardLimits, GuardResult
 from ..drivers.results import PLANNING_JOINTS
@@ -77,8 +78,8 @@ class Guarding:
         grip = self.planner.held_grip(q, plan)
         standoff = self.standoff(target)
         self._guard = GuardedPlace(self.planner.robot, q, -grip[:3, 2], standoff, self.limits)
-        self.last = self.driver.guarded_place(self._guard, f"{approval}:guard",
-                                              self._published(target))
+        token = ApprovalToken(approval, TokenPurpose.GUARD).encode()
+        self.last = self.driver.guarded_place(self._guard, token, self._published(target))
         return self.last
 
     def retract(self, approval: str) -> str | None:
@@ -92,7 +93,8 @@ class Guarding:
         rates = np.gradient(points, times, axis=0)
         message = joint_trajectory_message(PLANNING_JOINTS, times, points, rates,
                                            np.gradient(rates, times, axis=0))
-        result = self.driver.execute(message, f"{approval}:guard:retreat")
+        token = ApprovalToken(approval, TokenPurpose.RETREAT).encode()
+        result = self.driver.execute(message, token)
         return None if result.ok else f"{result.status}: {result.reason}"
 
     def _published(self, target: Component) -> Callable[[GuardedPlace, Any], None]:
@@ -102,7 +104,7 @@ class Guarding:
         def on_cycle(guard: GuardedPlace, wrench: Any) -> None:
             if guard.cycles % PUBLISH_EVERY and not guard.done:
                 return
-            self.publish(wire.WRENCH_TOPIC, wire.wrench_stamped(wrench, time.time(), "tcp"))
+            self.publish(wire.WRENCH_TOPIC, ros_messages.wrench_stamped(wrench, time.time(), "tcp"))
             self.publish(wire.GUARD_TOPIC, {"target": target.id, "state": guard.state,
                                             "gap_m": guard.gap_m, "press_n": guard.press})
 

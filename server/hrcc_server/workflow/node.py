@@ -23,7 +23,7 @@ from hrcc import wire
 from hrcc.errors import HrccError, SchemaError
 from hrcc.model import BimModel
 from hrcc.records import AsBuiltRecord
-from hrcc.wire import State
+from hrcc.wire import DecisionRefusal, State
 
 from ..bridge import Bus
 from ..journal import Event, EventKind, Journal, JournalError
@@ -279,7 +279,8 @@ class WorkflowNode:
             decider.offer(msg)
         else:
             self._status(self.workflow.state if self.workflow else State.IDLE,
-                         f"decision ignored: the approval policy is {self.policy}")
+                         f"decision ignored: the approval policy is {self.policy}",
+                         DecisionRefusal.NOT_REMOTE)
 
     def _on_safety(self, msg: Any) -> None:
         if self.workflow is not None:
@@ -294,6 +295,7 @@ class WorkflowNode:
     def _publish_twin(self, msg: dict[str, Any]) -> None:
         self._publish(wire.TWIN_TOPIC, msg)
 
-    def _status(self, state: State, message: str) -> None:
+    def _status(self, state: State, message: str,
+                refusal: DecisionRefusal | None = None) -> None:
         if self.workflow is not None:
-            self.workflow.status(state, message)
+            self.workflow.status(state, message, refusal=refusal)
