@@ -1,7 +1,7 @@
 """The standard ROS messages hrcc sends, each built here once (ROS 2 field names, as rosbridge
 carries them as JSON): ``builtin_interfaces/Time`` and ``Duration``, ``std_msgs/Header``,
-``sensor_msgs/JointState``, ``shape_msgs/Mesh``, ``geometry_msgs/WrenchStamped`` and
-``TransformStamped``, ``visualization_msgs/Marker``.
+``sensor_msgs/JointState``, ``trajectory_msgs/JointTrajectoryPoint``, ``shape_msgs/Mesh``,
+``geometry_msgs/WrenchStamped`` and ``TransformStamped``, ``visualization_msgs/Marker``.
 
 One time rounding for all of them: the fraction of a second to the nearest nanosecond, carried
 into the seconds when it rounds up, so ``0 <= nanosec < 1e9`` always holds (``int(x % 1 * 1e9)``
@@ -59,6 +59,16 @@ def joint_state(names: Sequence[str], positions: Sequence[float],
     return {"header": header(frame_id, stamp), "name": list(names),
             "position": [float(p) for p in positions],
             "velocity": [float(v) for v in velocities], "effort": []}
+
+
+def trajectory_point(positions: Sequence[float], seconds: float,
+                     velocities: Sequence[float] = (),
+                     accelerations: Sequence[float] = ()) -> Dict[str, Any]:
+    """``trajectory_msgs/JointTrajectoryPoint`` reached ``seconds`` after the start."""
+    return {"positions": [float(v) for v in positions],
+            "velocities": [float(v) for v in velocities],
+            "accelerations": [float(v) for v in accelerations], "effort": [],
+            "time_from_start": ros_duration(seconds)}
 
 
 def point(x: float, y: float, z: float) -> Dict[str, float]:

@@ -93,6 +93,24 @@ class Prompt:
             "stamp": self.opened_at,
         }
 
+    @classmethod
+    def from_msg(cls, msg: Any) -> "Prompt":
+        """The prompt a ``/hrcc/prompt`` message asks (its ``open`` flag aside); SchemaError
+        naming the field that is wrong."""
+        where = "prompt"
+        if not isinstance(msg, dict):
+            raise SchemaError(f"{where}: expected an object, got {type(msg).__name__}")
+        suggestion, data = msg.get("suggestion"), msg.get("data") or {}
+        if suggestion is not None and not isinstance(suggestion, dict) or \
+                not isinstance(data, dict):
+            raise SchemaError(f"{where}: 'suggestion' and 'data' must be objects")
+        prompt_id = _text(msg, "prompt_id", where)
+        if not prompt_id:
+            raise SchemaError(f"{where}: 'prompt_id' is missing")
+        return cls(_word(PromptKind, msg.get("kind"), where, "kind"), _text(msg, "target", where),
+                   _text(msg, "message", where), suggestion, data, prompt_id,
+                   _text(msg, "stamp", where))
+
 
 @dataclass
 class Decision:
@@ -326,10 +344,11 @@ def _pieces(label: str) -> Tuple[MotionPiece, ...]:
     return (MotionPiece(re.sub(r"[+@]", "_", label) or "motion", 0.0),)
 
 
-def event_msg(kind: DriverEvent, **fields: Any) -> Dict[str, Any]:
-    """What a driver reports beside its joint states: ``{"event": kind, ...fields}`` (plain
-    text, so that a log line reads as the JSON a subscriber gets)."""
-    return {"event": DriverEvent(kind).value, **fields}
+def event_msg(event: DriverEvent, /, **fields: Any) -> Dict[str, Any]:
+    """What a driver reports beside its joint states: ``{"event": event, ...fields}`` (plain
+    text, so that a log line reads as the JSON a subscriber gets; any field name, ``kind``
+    too)."""
+    return {"event": DriverEvent(event).value, **fields}
 
 
 def event_kind(msg: Any) -> DriverEvent:

@@ -9,7 +9,15 @@ from hrcc import ros_messages, wire
 from hrcc.errors import SchemaError
 from hrcc.model import MeshData
 from hrcc.wire import DecisionRefusal, DriverEvent, State, TokenPurpose
-from hrcc.wire_messages import ApprovalToken, MotionPiece, Status, event_kind, event_msg
+from hrcc.wire_messages import (
+    ApprovalToken,
+    MotionPiece,
+    Prompt,
+    Status,
+    event_kind,
+    event_msg,
+    parse_decision,
+)
 
 # -- status ---------------------------------------------------------------------------------
 
@@ -112,8 +120,9 @@ def test_a_token_that_could_not_travel_is_never_built(build):
 
 @pytest.mark.parametrize("kind", list(DriverEvent))
 def test_driver_events_round_trip_as_plain_text(kind):
-    msg = event_msg(kind, reason="why")
-    assert type(msg["event"]) is str and msg == {"event": kind.value, "reason": "why"}
+    msg = event_msg(kind, reason="why", kind="collide_stud")  # an abort says its kind
+    assert type(msg["event"]) is str and msg == {"event": kind.value, "reason": "why",
+                                                 "kind": "collide_stud"}
     assert event_kind(msg) is kind
     assert event_kind({"event": kind.value}) is kind  # as the drivers sent it before
 
@@ -123,12 +132,32 @@ def test_an_unknown_driver_event_is_named():
         event_kind({"event": "explode"})
 
 
-# -- decisions ------------------------------------------------------------------------------
+# -- prompts and decisions ---------------------------------------------------------------
+
+
+@pytest.mark.parametrize("kind", list(wire.PromptKind))
+def test_prompts_round_trip(kind):
+    prompt = Prompt(kind, "block-1", "well?", {"frame": [1.0, 0.0]}, {"views": 3})
+    msg = prompt.to_msg()
+    assert msg["choices"] == [str(c) for c in wire.CHOICES[kind]] and msg["open"] is True
+    assert Prompt.from_msg(msg) == prompt
+
+
+def test_yesterdays_prompt_json_decodes_and_a_bad_one_is_named():
+    old = {"prompt_id": "3f2a9c1b7e40", "kind": "approve_plan", "target": "block-1",
+           "message": "plan ready", "choices": ["approve", "replan", "preview"],
+           "suggestion": None, "data": {"plan_id": "p1"}, "open": False,
+           "stamp": "2026-12-24T10:00:00.000Z"}
+    prompt = Prompt.from_msg(old)
+    assert (prompt.kind, prompt.prompt_id, prompt.data) == ("approve_plan", "3f2a9c1b7e40",
+                                                            {"plan_id": "p1"})
+    with pytest.raises(SchemaError, match="'kind' 'dance'"):
+        Prompt.from_msg({**old, "kind": "dance"})
+    with pytest.raises(SchemaError, match="'prompt_id' is missing"):
+        Prompt.from_msg({**old, "prompt_id": ""})
 
 
 def test_a_decision_round_trips_through_the_servers_reader():
-    from hrcc_server.workflow.prompts import Prompt, parse_decision
-
     prompt = Prompt(wire.PromptKind.ACCEPT_SUGGESTION, "block-1", "accept?")
     msg = wire.decision_msg(prompt.prompt_id, wire.Choice.ADJUST, "rhino", "",
                             (0.01, 0.0, -0.002), (0.0, 0.0, 1.5))
@@ -192,6 +221,12 @@ def test_a_mesh_round_trips_and_yesterdays_mesh_json_decodes():
     np.testing.assert_array_equal(back.faces, box.faces)
     with pytest.raises(SchemaError, match="component b1: malformed shape_msgs/Mesh"):
         wire.mesh_from_msg({"vertices": [{"x": 0}], "triangles": []}, "component b1")
+
+
+def test_a_trajectory_point_carries_its_time_as_a_duration():
+    point = ros_messages.trajectory_point(np.array([0.1, 0.2]), 0.004, [1.0, 2.0])
+    assert point == {"positions": [0.1, 0.2], "velocities": [1.0, 2.0], "accelerations": [],
+                     "effort": [], "time_from_start": {"sec": 0, "nanosec": 4_000_000}}
 
 
 def test_a_wrench_is_stamped_with_the_same_rounding():

@@ -66,9 +66,6 @@ def error_code(code: ErrorCode = ErrorCode.SUCCESS, message: str = "") -> Msg:
     return {"val": int(code), "message": message, "source": SOURCE}
 
 
-duration = ros_messages.ros_duration
-
-
 def seconds(value: Any, default: float) -> float:
     """A builtin_interfaces/Duration in either spelling (``sec``/``nanosec`` or ROS 1's
     ``secs``/``nsecs``, which compas_fab sends)."""
@@ -144,13 +141,9 @@ def joint_positions(state: Any, names: Sequence[str], base: np.ndarray) -> np.nd
 def joint_trajectory(names: Sequence[str], points: np.ndarray, times: Sequence[float],
                      velocities: np.ndarray | None = None,
                      accelerations: np.ndarray | None = None) -> Msg:
-    out = []
-    for i, (q, t) in enumerate(zip(points, times)):
-        out.append({
-            "positions": [float(v) for v in q],
-            "velocities": [] if velocities is None else [float(v) for v in velocities[i]],
-            "accelerations": [] if accelerations is None else [float(v) for v in accelerations[i]],
-            "effort": [], "time_from_start": duration(float(t))})
+    out = [ros_messages.trajectory_point(q, float(t), () if velocities is None else velocities[i],
+                                         () if accelerations is None else accelerations[i])
+           for i, (q, t) in enumerate(zip(points, times))]
     return {"header": header(), "joint_names": list(names), "points": out}
 
 

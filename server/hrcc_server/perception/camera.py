@@ -9,7 +9,7 @@ from typing import Annotated, Any, Mapping, Optional
 
 import cv2
 import numpy as np
-from hrcc.ros_messages import ZERO_TIME
+from hrcc.ros_messages import header
 from pydantic import AfterValidator, Field
 from pydantic.dataclasses import dataclass
 
@@ -85,13 +85,13 @@ class CameraModel:
             "distortion": list(self.distortion),
         }
 
-    def to_camera_info(self, frame_id: str = "camera", stamp: Optional[dict] = None) -> dict:
+    def to_camera_info(self, frame_id: str = "camera", stamp: Optional[float] = None) -> dict:
         """A sensor_msgs/CameraInfo message (ROS 2 field names) for rosbridge."""
         k = self.matrix
         p = np.zeros((3, 4))
         p[:3, :3] = k
         return {
-            "header": {"stamp": stamp or dict(ZERO_TIME), "frame_id": frame_id},
+            "header": header(frame_id, 0.0 if stamp is None else stamp),
             "height": self.height,
             "width": self.width,
             "distortion_model": "plumb_bob",

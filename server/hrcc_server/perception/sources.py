@@ -14,7 +14,7 @@ from typing import Any, Callable, Mapping, Optional, Sequence, Union
 import cv2
 import numpy as np
 from hrcc.errors import HrccError
-from hrcc.ros_messages import header, ros_time
+from hrcc.ros_messages import header
 
 from .camera import CameraModel
 from .synthetic import SyntheticCamera
@@ -393,7 +393,7 @@ class CameraPublisher:
         )
         if self._info is not None:
             self._info.publish(
-                roslibpy.Message(self.camera.to_camera_info(self.frame_id, ros_time(now)))
+                roslibpy.Message(self.camera.to_camera_info(self.frame_id, now))
             )
 
     def flush(self, timeout: float = 5.0) -> None:

@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
-from hrcc.ros_messages import ros_duration
+from hrcc.ros_messages import trajectory_point
 
 from .robot import RobotModel
 from .smoothing import Curve, distinct, sharp_curves, smooth_path
@@ -814,16 +814,8 @@ def joint_trajectory_message(
     accelerations: np.ndarray,
 ) -> Dict[str, Any]:
     """A trajectory_msgs/JointTrajectory-shaped dict (header left to the bridge)."""
-    points = [
-        {
-            "positions": positions[k].tolist(),
-            "velocities": velocities[k].tolist(),
-            "accelerations": accelerations[k].tolist(),
-            "effort": [],
-            "time_from_start": ros_duration(float(times[k])),
-        }
-        for k in range(len(times))
-    ]
+    points = [trajectory_point(positions[k].tolist(), float(times[k]), velocities[k].tolist(),
+                               accelerations[k].tolist()) for k in range(len(times))]
     return {"joint_names": list(joint_names), "points": points}
 
 
