@@ -240,8 +240,8 @@ def test_pick_another_target_by_id_and_a_wrong_id_is_refused(real_plan):
     report = workflow.run(scan=False)
     assert report.results[0].target == "block-3"
     refused = [m["message"] for t, m in published if t == "/hrcc/status"
-               and "is not a Target left" in m["message"]]
-    assert refused and "'no-such-block'" in refused[0]
+               and m.get("refusal") == "unknown_target"]  # the code a client matches
+    assert refused and "'no-such-block'" in refused[0] and "is not a Target left" in refused[0]
 
 
 def test_adjust_moves_the_suggestion_and_limits_are_enforced(real_plan):
@@ -268,7 +268,8 @@ def test_adjust_moves_the_suggestion_and_limits_are_enforced(real_plan):
     for _ in range(10):
         step = workflow._adjusted(target, step, decision([0.029, 0, 0]), suggestion) or step
     assert np.linalg.norm(step.frame[:3, 3] - suggestion.frame[:3, 3]) <= 0.30
-    messages = [m["message"] for t, m in published if t == "/hrcc/status"]
+    messages = [m["message"] for t, m in published if t == "/hrcc/status"
+                and m.get("refusal") == "adjustment_limits"]  # the code a client matches
     assert any("beyond the limit" in m for m in messages)
     assert any("leave the workspace" in m for m in messages)
 

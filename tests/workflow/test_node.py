@@ -116,6 +116,7 @@ def test_decisions_are_ignored_under_the_auto_policy():
                     "message", ""):
                 assert time.monotonic() < deadline
                 time.sleep(0.02)
+            assert client.latest(wire.STATUS_TOPIC)["refusal"] == "not_remote"  # the code
 
 
 def test_hrcc_push_start_pushes_and_starts_the_task(server, tmp_path):
