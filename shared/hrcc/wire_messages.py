@@ -225,6 +225,33 @@ class Status:
                    _word(DecisionRefusal, refusal, where, "refusal"))
 
 
+@dataclass(frozen=True)
+class Attached:
+    """While a preview plays (``/hrcc/preview/attached``): whether the item rides in the
+    gripper, and where it sits in the jaws, so the ghost robot carries it."""
+
+    target: str
+    held: bool
+    tcp_T_grip: Tuple[Tuple[float, ...], ...]  # 4x4, the grip frame in the TCP's
+
+    def to_msg(self) -> Dict[str, Any]:
+        return {"target": self.target, "held": self.held,
+                "tcp_T_grip": [list(row) for row in self.tcp_T_grip]}
+
+    @classmethod
+    def from_msg(cls, msg: Any) -> "Attached":
+        where = "preview attached"
+        if not isinstance(msg, dict) or not isinstance(msg.get("held"), bool):
+            raise SchemaError(f"{where}: expected an object with a true/false 'held'")
+        try:
+            matrix = tuple(tuple(float(v) for v in row) for row in msg["tcp_T_grip"])
+        except (KeyError, TypeError, ValueError):
+            matrix = ()
+        if len(matrix) != 4 or any(len(row) != 4 for row in matrix):
+            raise SchemaError(f"{where}: 'tcp_T_grip' must be a 4x4 matrix")
+        return cls(_text(msg, "target", where), msg["held"], matrix)
+
+
 class MotionPiece(NamedTuple):
     """One plan segment of an approved motion and when it starts (s from the motion's start,
     to the millisecond the token carries)."""

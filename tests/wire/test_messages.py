@@ -11,6 +11,7 @@ from hrcc.model import MeshData
 from hrcc.wire import DecisionRefusal, DriverEvent, State, TokenPurpose
 from hrcc.wire_messages import (
     ApprovalToken,
+    Attached,
     MotionPiece,
     Prompt,
     Status,
@@ -53,6 +54,19 @@ def test_yesterdays_status_json_decodes_and_a_refusal_carries_its_code():
 def test_a_bad_status_names_its_culprit(msg, culprit):
     with pytest.raises(SchemaError, match=culprit):
         Status.from_msg(msg)
+
+
+# -- the preview's attached item ------------------------------------------------------------
+
+
+def test_attached_round_trips_and_yesterdays_json_decodes():
+    eye = tuple(tuple(1.0 if i == j else 0.0 for j in range(4)) for i in range(4))
+    attached = Attached("block-1", True, eye)
+    assert Attached.from_msg(attached.to_msg()) == attached
+    old = {"target": "block-1", "held": False, "tcp_T_grip": [list(row) for row in eye]}
+    assert Attached.from_msg(old) == Attached("block-1", False, eye)
+    with pytest.raises(SchemaError, match="'tcp_T_grip' must be a 4x4"):
+        Attached.from_msg({**old, "tcp_T_grip": [[1, 0], [0, 1]]})
 
 
 # -- the approval token ---------------------------------------------------------------------

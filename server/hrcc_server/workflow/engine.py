@@ -33,7 +33,7 @@ from hrcc.frames import adjusted_pose, frame_data_from_matrix, invert
 from hrcc.model import Component
 from hrcc.records import AsBuiltRecord, utc_now
 from hrcc.wire import AsBuiltSource, Choice, GripperCommand, PromptKind, State, TaskOutcome
-from hrcc.wire_messages import ApprovalToken, Status, TokenPurpose
+from hrcc.wire_messages import ApprovalToken, Attached, Status, TokenPurpose
 
 from ..adaptation import DEFAULT_TOLERANCE, Suggestion, suggest
 from ..drivers.guarded import GuardLimits
@@ -513,7 +513,7 @@ class Workflow:
         rate, speed = self.settings.preview_rate, self.settings.preview_speed
         times, positions, *_ = trajectory.sample(speed / rate)
         held_from, held_until = held_interval(plan)
-        tcp_T_grip = invert(np.asarray(plan.grip_T_tcp, float)).tolist()
+        tcp_T_grip = tuple(map(tuple, invert(np.asarray(plan.grip_T_tcp, float)).tolist()))
         held, said = None, -1
         with self.account.measure("human", target.id):
             for t, q in zip(times, positions):
@@ -523,13 +523,12 @@ class Workflow:
                                 f"{trajectory.duration:.1f} s", target.id)
                 if (held_from <= t < held_until) is not held:  # the item rides along
                     held = held_from <= t < held_until
-                    self.publish(wire.PREVIEW_ATTACHED_TOPIC, {
-                        "target": target.id, "held": held, "tcp_T_grip": tcp_T_grip})
+                    self.publish(wire.PREVIEW_ATTACHED_TOPIC,
+                                 Attached(target.id, held, tcp_T_grip).to_msg())
                 self.publish(wire.PREVIEW_TOPIC, joint_state(plan.joint_names, q))
                 if self._stop.wait(1.0 / rate):  # paced at the rate; a stop ends it
                     break
-        self.publish(wire.PREVIEW_ATTACHED_TOPIC, {"target": target.id, "held": False,
-                                                   "tcp_T_grip": tcp_T_grip})
+        self.publish(wire.PREVIEW_ATTACHED_TOPIC, Attached(target.id, False, tcp_T_grip).to_msg())
 
     def _run_plan(self, target: Component, plan: TaskPlan, approval: str,
                   plan_id: str = "") -> AsBuiltRecord | None:
