@@ -13,6 +13,8 @@ import math
 import time
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
+import numpy as np
+
 NANOS = 1_000_000_000
 WORLD_FRAME = "world"
 # visualization_msgs/Marker's type and action numbers hrcc uses
@@ -76,10 +78,14 @@ def point(x: float, y: float, z: float) -> Dict[str, float]:
     return {"x": float(x), "y": float(y), "z": float(z)}
 
 
-def mesh(vertices: Sequence[Sequence[float]], faces: Sequence[Sequence[int]]) -> Dict[str, Any]:
-    """``shape_msgs/Mesh`` of triangles (each face three vertex indices)."""
-    return {"vertices": [point(*v) for v in vertices],
-            "triangles": [{"vertex_indices": [int(i) for i in f]} for f in faces]}
+def mesh(vertices: Any, faces: Any) -> Dict[str, Any]:
+    """``shape_msgs/Mesh`` of triangles: ``vertices`` (n, 3), ``faces`` (m, 3) vertex indices,
+    arrays or nested lists. numpy makes the Python numbers: a model's push converts every
+    mesh, and a float() per coordinate made it a third slower."""
+    xyz = np.asarray(vertices, dtype=float).reshape(-1, 3).tolist()
+    triangles = np.asarray(faces, dtype=np.int64).reshape(-1, 3).tolist()
+    return {"vertices": [{"x": x, "y": y, "z": z} for x, y, z in xyz],
+            "triangles": [{"vertex_indices": f} for f in triangles]}
 
 
 def mesh_arrays(msg: Mapping[str, Any]) -> Tuple[List[List[float]], List[List[int]]]:

@@ -271,7 +271,7 @@ DEFAULT_CHUNK_VERTICES = 20000
 
 def mesh_to_msg(mesh_data: MeshData) -> Dict[str, Any]:
     """shape_msgs/Mesh of a triangle mesh."""
-    return mesh(mesh_data.vertices.tolist(), mesh_data.faces.tolist())
+    return mesh(mesh_data.vertices, mesh_data.faces)
 
 
 def mesh_from_msg(msg: Any, context: str) -> MeshData:

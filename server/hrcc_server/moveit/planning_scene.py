@@ -31,7 +31,7 @@ IDENTITY_POSE = pose_msg(np.eye(4))  # built once: every scene message carries i
 
 def collision_object(name: str, vertices: np.ndarray, faces: np.ndarray, pose: np.ndarray,
                      geometry: bool, frame_id: str = "world") -> Msg:
-    mesh = ros_messages.mesh(vertices.tolist(), faces.tolist())
+    mesh = ros_messages.mesh(vertices, faces)
     identity = IDENTITY_POSE
     return {"header": header(frame_id), "pose": pose_msg(pose), "id": name,
             "type": {"key": "", "db": ""}, "primitives": [], "primitive_poses": [],
