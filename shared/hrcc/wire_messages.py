@@ -25,6 +25,7 @@ from .wire import (
     PromptKind,
     State,
     TokenPurpose,
+    decision_msg,
 )
 
 
@@ -126,16 +127,13 @@ class Decision:
     on_behalf_of: str = ""  # whom the authenticated client answered for (a GUI: its browser)
 
     def to_msg(self) -> Dict[str, Any]:
-        return {
-            "prompt_id": self.prompt_id,
-            "choice": self.choice,
-            "client": self.client,
-            "target": self.target,
-            "translation": [float(v) for v in self.translation],
-            "rotation_deg": [float(v) for v in self.rotation_deg],
-            "decided_at": self.decided_at,
-            **({ON_BEHALF_FIELD: self.on_behalf_of} if self.on_behalf_of else {}),
-        }
+        """What a client sent (``decision_msg``, the one encoder), with when and for whom."""
+        msg = decision_msg(self.prompt_id, self.choice, self.client, self.target,
+                           self.translation, self.rotation_deg)
+        msg["decided_at"] = self.decided_at
+        if self.on_behalf_of:
+            msg[ON_BEHALF_FIELD] = self.on_behalf_of
+        return msg
 
 
 def default_decision(prompt: "Prompt", client: str = "auto") -> "Decision":
