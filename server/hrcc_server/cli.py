@@ -18,6 +18,7 @@ from .bridge import BridgeConfig
 from .bridge.auth import load_secret
 from .config import parse_section
 from .gui.options import add_gui_options, gui_settings, local_url
+from .workflow.engine import Sensing
 
 DEFAULT_MESH_PORT = 9190  # where compas_fab's HttpFileServerLoader looks by default
 
@@ -71,7 +72,7 @@ def register(subparsers: Any) -> None:
     robot.add_argument("--errors", default="none", metavar="default|none|FILE.toml",
                        help="with --physics: the cell's errors drawn from --seed, as in hrcc "
                        "experiment (default none: the nominal cell)")
-    robot.add_argument("--sensing", choices=("open", "closed", "guarded"), default="closed",
+    robot.add_argument("--sensing", choices=[s.value for s in Sensing], default="closed",
                        help="how a place is done: open (as planned), closed (the held item "
                        "and its neighbour measured first; default) or guarded (closed, and a "
                        "panel pressed on by force over RSI before its release; [guard] sets "

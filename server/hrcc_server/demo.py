@@ -36,6 +36,7 @@ from rich.table import Table
 
 from .gui.options import add_gui_options, gui_settings, local_url
 from .sim.site import SCENARIOS, SimulatedSite, make_site, raised
+from .workflow.engine import Sensing
 
 DEMO_TCP_SPEED = 1.0  # m/s: the simulated cell runs as in AUT mode (T1 would be 0.25)
 # A fault is a question (the task goes on after it); only FINAL_STATES end the wait.
@@ -90,7 +91,7 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--errors", metavar="default|none|FILE.toml",
                         help="with --physics: the cell's errors drawn from --seed (default: "
                         "default, the experiments' error model)")
-    parser.add_argument("--sensing", choices=("open", "closed", "guarded"), default="closed",
+    parser.add_argument("--sensing", choices=[s.value for s in Sensing], default="closed",
                         help="how a place is done: open, closed (measured before the place; "
                         "default) or guarded (closed, and a panel pressed on by force over "
                         "RSI before its release)")
@@ -207,7 +208,7 @@ def _start_embedded(options: DemoOptions) -> _Embedded:
     from .app import BackgroundServer
     from .bridge import BridgeConfig
     from .robot_server import ServerOptions, build_server, load_server_config
-    from .workflow.engine import Sensing, WorkflowSettings
+    from .workflow.engine import WorkflowSettings
 
     config = load_server_config()
     bridge: BridgeConfig = config["bridge"]

@@ -26,8 +26,9 @@ ROBOT = RobotModel.load()
 def node(policy: str = "remote") -> WorkflowNode:
     def make_workflow(twin, publish, journal):
         workflow = Workflow(twin, CellPlanner(ROBOT), KinematicRobot(ROBOT.home(2.25)),
-                            LoggingGripper(), make_decider(policy, lambda text: workflow.status(
-                                workflow.state, text)), publish, journal,
+                            LoggingGripper(), make_decider(
+                                policy, lambda text, code: workflow.status(
+                                    workflow.state, text, refusal=code)), publish, journal,
                             settings=WorkflowSettings(gripper_dwell=0.0))
         return workflow
 
@@ -115,6 +116,7 @@ def test_decisions_are_ignored_under_the_auto_policy():
                     "message", ""):
                 assert time.monotonic() < deadline
                 time.sleep(0.02)
+            assert client.latest(wire.STATUS_TOPIC)["refusal"] == "not_remote"  # the code
 
 
 def test_hrcc_push_start_pushes_and_starts_the_task(server, tmp_path):

@@ -39,6 +39,7 @@ from typing import (
 
 import numpy as np
 from hrcc.errors import HrccError
+from hrcc.wire import DriverEvent
 from pydantic import AfterValidator, Field, model_validator
 
 from ..bridge import Bus
@@ -265,7 +266,7 @@ class DriverNode:
     def _event(self, event: dict) -> None:
         """The driver's events: a guarded place's go to its ``on_cycle``, all to on_event."""
         sink = self._guard_sink
-        if sink is not None and event.get("event") == "guard":
+        if sink is not None and event.get("event") == DriverEvent.GUARD:
             view = GuardView(int(event["cycles"]), str(event["state"]), float(event["gap_m"]),
                              float(event["press_n"]))
             if event.get("wrench") is not None:

@@ -11,9 +11,11 @@ from enum import IntEnum
 from typing import Any, Sequence
 
 import numpy as np
+from hrcc import ros_messages
+from hrcc.ros_messages import header
 from scipy.spatial.transform import Rotation
 
-from ..ros_view import pose_msg, stamp
+from ..ros_view import pose_msg
 
 Msg = dict[str, Any]
 
@@ -64,22 +66,12 @@ def error_code(code: ErrorCode = ErrorCode.SUCCESS, message: str = "") -> Msg:
     return {"val": int(code), "message": message, "source": SOURCE}
 
 
-def header(frame_id: str = "world") -> Msg:
-    return {"stamp": stamp(), "frame_id": frame_id}
-
-
-def duration(seconds: float) -> Msg:
-    return {"sec": int(seconds), "nanosec": int(round((seconds % 1) * 1e9)) % 1_000_000_000}
-
-
 def seconds(value: Any, default: float) -> float:
     """A builtin_interfaces/Duration in either spelling (``sec``/``nanosec`` or ROS 1's
     ``secs``/``nsecs``, which compas_fab sends)."""
     if not isinstance(value, dict):
         return default
-    sec = value.get("sec", value.get("secs", 0)) or 0
-    nsec = value.get("nanosec", value.get("nsecs", 0)) or 0
-    total = float(sec) + float(nsec) * 1e-9
+    total = ros_messages.seconds_of(value)
     return total if total > 0 else default
 
 
@@ -108,8 +100,7 @@ def pose_stamped(matrix: np.ndarray, frame_id: str = "world") -> Msg:
 
 
 def joint_state(names: Sequence[str], positions: Sequence[float]) -> Msg:
-    return {"header": header(), "name": list(names),
-            "position": [float(v) for v in positions], "velocity": [], "effort": []}
+    return ros_messages.joint_state(names, positions, frame_id="world")
 
 
 def multi_dof_joint_state() -> Msg:
@@ -150,13 +141,9 @@ def joint_positions(state: Any, names: Sequence[str], base: np.ndarray) -> np.nd
 def joint_trajectory(names: Sequence[str], points: np.ndarray, times: Sequence[float],
                      velocities: np.ndarray | None = None,
                      accelerations: np.ndarray | None = None) -> Msg:
-    out = []
-    for i, (q, t) in enumerate(zip(points, times)):
-        out.append({
-            "positions": [float(v) for v in q],
-            "velocities": [] if velocities is None else [float(v) for v in velocities[i]],
-            "accelerations": [] if accelerations is None else [float(v) for v in accelerations[i]],
-            "effort": [], "time_from_start": duration(float(t))})
+    out = [ros_messages.trajectory_point(q, float(t), () if velocities is None else velocities[i],
+                                         () if accelerations is None else accelerations[i])
+           for i, (q, t) in enumerate(zip(points, times))]
     return {"header": header(), "joint_names": list(names), "points": out}
 
 

@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
+from hrcc.ros_messages import trajectory_point
 
 from ..robot import CYCLE_S
 from .robot import RobotModel
@@ -806,12 +807,6 @@ def piecewise_time_parameterize(
     return PiecewiseTrajectory(names, waypoints, knots, s, sdot, t)
 
 
-def duration_msg(seconds: float) -> Dict[str, int]:
-    """builtin_interfaces/Duration: whole seconds and nanoseconds (0 <= nanosec < 1e9)."""
-    total = int(round(seconds * 1e9))
-    return {"sec": total // 1_000_000_000, "nanosec": total % 1_000_000_000}
-
-
 def joint_trajectory_message(
     joint_names: Sequence[str],
     times: np.ndarray,
@@ -820,16 +815,8 @@ def joint_trajectory_message(
     accelerations: np.ndarray,
 ) -> Dict[str, Any]:
     """A trajectory_msgs/JointTrajectory-shaped dict (header left to the bridge)."""
-    points = [
-        {
-            "positions": positions[k].tolist(),
-            "velocities": velocities[k].tolist(),
-            "accelerations": accelerations[k].tolist(),
-            "effort": [],
-            "time_from_start": duration_msg(float(times[k])),
-        }
-        for k in range(len(times))
-    ]
+    points = [trajectory_point(positions[k].tolist(), float(times[k]), velocities[k].tolist(),
+                               accelerations[k].tolist()) for k in range(len(times))]
     return {"joint_names": list(joint_names), "points": points}
 
 
