@@ -11,8 +11,11 @@ from hrcc_server.experiment.trials import (
     run_trial,
     stud_offset_for,
     three_sigma_along,
+    trial_planner_options,
 )
+from hrcc_server.planning.pick_place import PickPlaceOptions
 from hrcc_server.planning.robot import RobotModel
+from hrcc_server.planning.timing import TimingOptions
 from hrcc_server.robot_server import HOME_RAIL
 from hrcc_server.sim.cell import SimCell
 from hrcc_server.sim.errors import ErrorModel
@@ -118,3 +121,17 @@ def test_repeatability_moves_the_tcp_by_its_figure_and_no_more():
     offsets = np.array(offsets)
     assert 0.015e-3 < offsets.std() < 0.025e-3  # ±0.06 mm as 3 sigma
     assert np.abs(offsets).max() < 0.1e-3
+
+
+def test_a_trials_planner_is_not_timed_out_by_the_machines_load():
+    """A trial measures the robot: its planner's wall-clock budgets are far beyond what a
+    search that succeeds takes at any load seen here, while the served planner keeps the
+    budgets a person waiting on it wants."""
+    served = PickPlaceOptions()
+    trial = trial_planner_options(TimingOptions())
+    assert (served.time_budget, served.motion.time_budget) == (10.0, 2.0)
+    assert trial.time_budget >= 10 * served.time_budget
+    assert trial.motion.time_budget >= 10 * served.motion.time_budget
+    # everything else is the served planner's
+    assert replace(trial, time_budget=served.time_budget,
+                   motion=served.motion) == served

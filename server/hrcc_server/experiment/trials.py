@@ -22,6 +22,7 @@ from hrcc.frames import translation_matrix
 
 from ..perception.fusion import FusionSettings, ScanResult, fuse
 from ..perception.scan import Scanner
+from ..planning.motion import MotionOptions
 from ..planning.pick_place import PickPlaceOptions
 from ..planning.robot import RobotModel
 from ..planning.timing import TimingOptions
@@ -45,6 +46,11 @@ GAP_DIRECTION = np.array([1.0, 0.0, 0.0])  # the line of blocks runs +x away fro
 PERCEPTIONS = ("single", "fused", "truth")
 MORE_VIEWS_ROUNDS = 2
 CLOSE_VIEW_DISTANCE = 0.45  # m: the extra views, closer than the scan's 0.8 m (a shorter lever)
+# s of wall clock the planner may take per task / per free search in a trial: the served
+# defaults (10 s / 2 s) are for a person waiting; a trial must measure the robot, not the
+# machine's load, and at load 21 those ran out (docs/experiments.md, "Trials and the clock").
+TRIAL_TASK_BUDGET_S = 120.0
+TRIAL_SEARCH_BUDGET_S = 30.0
 
 
 @dataclass(frozen=True)
@@ -142,7 +148,7 @@ def run_trial(robot: RobotModel, settings: TrialSettings) -> TrialResult:
     twin = Twin()
     twin.load(site.design)
     timing = TimingOptions(tcp_speed_cap=TCP_SPEED)
-    planner = CellPlanner(robot, PickPlaceOptions(timing=timing))
+    planner = CellPlanner(robot, trial_planner_options(timing))
     decider = TrialDecider()
     scan_record: dict[str, Any] = {}
     cell = SimCell(site, robot)
@@ -175,6 +181,14 @@ def run_trial(robot: RobotModel, settings: TrialSettings) -> TrialResult:
     result.vision = list(workflow.vision.log) if workflow.vision is not None else []
     result.wall_s = time.perf_counter() - began
     return result
+
+
+def trial_planner_options(timing: TimingOptions) -> PickPlaceOptions:
+    """The planner's options in a trial: the served ones with budgets no neighbour's load
+    runs out (a search that succeeds does so in well under a second; the budget only decides
+    when a hopeless one gives up)."""
+    return PickPlaceOptions(timing=timing, time_budget=TRIAL_TASK_BUDGET_S,
+                            motion=MotionOptions(time_budget=TRIAL_SEARCH_BUDGET_S))
 
 
 def place_vision(robot: RobotModel, site: SimulatedSite, drawn: DrawnErrors, physics,
@@ -398,7 +412,7 @@ def run_drywall_trial(robot: RobotModel, seed: int, errors: ErrorModel,
     driver = PhysicsRobot(robot.home(HOME_RAIL), physics, drawn)
     twin = Twin()
     twin.load(site.design)
-    planner = CellPlanner(robot, PickPlaceOptions(timing=TimingOptions(tcp_speed_cap=TCP_SPEED)))
+    planner = CellPlanner(robot, trial_planner_options(TimingOptions(tcp_speed_cap=TCP_SPEED)))
     cell = SimCell(site, robot)
     settings = TrialSettings(0.0, False, seed, errors, perception, aware=False)
 
