@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 from hrcc.frames import invert, translation_matrix
-from hrcc_server.perception import Detector, MarkerConfig, SyntheticCamera
+from hrcc_server.perception import Detector, MarkerConfig, SyntheticCamera, inhand
 from hrcc_server.perception.inhand import face_clearance, in_view, measure_held, measure_relative
 from hrcc_server.planning.pick_place import tilted_grasp
 from hrcc_server.planning.robot import RobotModel
@@ -152,3 +152,63 @@ def test_a_tag_behind_a_box_is_not_drawn_and_a_moving_one_is_drawn_where_it_is_n
     moved = detector.detect(shown.render(np.eye(4)))
     shift = moved[0].camera_T_marker[:3, 3] - first[0].camera_T_marker[:3, 3]
     assert np.linalg.norm(shift - [0.05, 0.0, 0.0]) < 5e-4
+
+
+@pytest.mark.parametrize("mount_error", [False, True])
+def test_a_look_before_the_grasp_finds_the_stud_off_and_the_block_lands_its_gap_away(
+        tcp_T_camera, mount_error):
+    """The stud's block-side face is hidden behind the held block from every pose of the
+    approach, so the robot looks at its low tag before the grasp, from the place's tool pose
+    raised 0.15 m and moved 40 mm toward the stud (as workflow.vision chooses it), and at the
+    block in the jaws after it. The scan believed the face 1.5 mm nearer the blocks than it
+    is, the block sits 1.2 mm off along its length in the jaws, and (second case) the camera
+    mount is 0.5 mm / 0.1 deg off. The look finds the stud's 1.5 mm within 0.2 mm and the
+    block lands within 0.2 mm of its 1 mm gap; with the mount's error, which the in-hand look
+    shares, within 0.3 mm, while the look's own figure is off by more (0.9 mm). The oracle
+    composes the true transforms; it never calls the code it judges."""
+    gap, rise = 0.001, 0.15
+    true_face = _marker_facing([1.438, 1.2, 0.035], [1, 0, 0])
+    believed_face = translation_matrix([0.0015, 0.0, 0.0]) @ true_face  # the scan's error
+    grip_T_tcp = tilted_grasp(math.radians(-25))
+    assumed = invert(grip_T_tcp)  # tcp_T_grip the plan assumes
+    in_jaws = assumed @ translation_matrix([0.0012, 0.0, 0.0])  # truly, off along the block
+    believed_mount = tcp_T_camera @ (small_motion(np.random.default_rng(5), 0.0005, 0.1)
+                                     if mount_error else np.eye(4))
+    vertices = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * \
+        BLOCK_HALF
+    # The plan: the block's grip where the believed face leaves the 1 mm gap.
+    planned_grip = translation_matrix([believed_face[0, 3] + gap + BLOCK_HALF[0], 1.2, 0.052])
+    place_tcp = planned_grip @ grip_T_tcp
+    # After the grasp: the block's end-face tag, seen from where the camera truly is.
+    world_T_tcp = translation_matrix([1.0, -0.5, 0.5]) @ place_tcp
+    world_T_tcp[:3, 3] = [1.0, -0.5, 0.5]
+    tag = world_T_tcp @ in_jaws @ block_end_tag()
+    image = _render([(31, BLOCK_TAG_SIZE, tag)], world_T_tcp @ tcp_T_camera, 3)
+    stud = {"id": 22, "size": 0.04, "component": "stud"}
+    markers = _markers([stud])
+    held = measure_held(Detector(SIM_CAMERA, markers).detect(image), "block",
+                        believed_mount, assumed)
+    shift = -place_tcp[:3, :3] @ held.shift  # the TCP goes the other way
+    # The look, before the grasp: the place's tool pose raised.
+    look_tcp = translation_matrix([-0.04, 0.0, rise]) @ place_tcp  # and 40 mm toward it
+    assert in_view(SIM_CAMERA, look_tcp @ tcp_T_camera, true_face, 0.04) is None
+    image = _render([(22, 0.04, true_face)], look_tcp @ tcp_T_camera, 4)
+    seen_tag = next(d for d in Detector(SIM_CAMERA, markers).detect(image)
+                    if d.marker_id == 22).camera_T_marker
+    seen = inhand.face_seen_from(look_tcp @ believed_mount, seen_tag, believed_face)
+    believed_grip = translation_matrix(shift) @ place_tcp @ held.tcp_T_grip
+    relative = inhand.relative_from_look(markers.get(22), seen, believed_face, vertices,
+                                  believed_grip)
+    # Where the block truly ends: the true jaws' content at the TCP moved by both.
+    final = translation_matrix(shift + relative.correction) @ place_tcp @ in_jaws
+    true_gap = face_clearance(true_face, vertices @ final[:3, :3].T + final[:3, 3])
+    blind = place_tcp @ in_jaws
+    blind_gap = face_clearance(true_face, vertices @ blind[:3, :3].T + blind[:3, 3])
+    assert abs(blind_gap - gap) > 0.002  # open loop: the two errors add up
+    if not mount_error:
+        found = float((seen[:3, 3] - believed_face[:3, 3]) @ true_face[:3, 2])
+        assert abs(found - -0.0015) < 0.0002, found
+    # the mount's turn does not cancel over the rise: 0.1 deg x 0.15 m = 0.26 mm at most
+    assert abs(true_gap - gap) < (0.0003 if mount_error else 0.0002), (true_gap, relative)
+    look_alone = float((seen[:3, 3] - true_face[:3, 3]) @ true_face[:3, 2])
+    assert not mount_error or abs(look_alone) > abs(true_gap - gap), look_alone

@@ -167,7 +167,7 @@ def run_trial(robot: RobotModel, settings: TrialSettings) -> TrialResult:
     scan_record["move_to_extra_view"] = workflow.move_to_extra_view
     if settings.sensing.looks and settings.perception != "truth":  # vision21
         workflow.vision = place_vision(robot, site, drawn, physics, driver, settings.seed,
-                                       timing)
+                                       timing, lambda a, b: _free_move(planner, twin, a, b))
         planner.options = replace(planner.options, grasp_tilts=workflow.vision.grasp_tilts(
             planner.options.grasp_tilts, "block"))  # grasps it can measure first
     report = workflow.run()
@@ -191,8 +191,15 @@ def trial_planner_options(timing: TimingOptions) -> PickPlaceOptions:
                             motion=MotionOptions(time_budget=TRIAL_SEARCH_BUDGET_S))
 
 
+def _free_move(planner: CellPlanner, twin: Twin, start: np.ndarray, goal: np.ndarray):
+    """The look pose's motions: the planner's collision-free move (seed 0: the same path
+    whatever the trial), or None."""
+    move = planner.move(twin, start, goal, 0, segment="look")
+    return move.trajectory if move.ok else None
+
+
 def place_vision(robot: RobotModel, site: SimulatedSite, drawn: DrawnErrors, physics,
-                 driver: KinematicRobot, seed: int, timing: TimingOptions):
+                 driver: KinematicRobot, seed: int, timing: TimingOptions, move=None):
     """vision21: the workflow's look before the place on the block site: the marker file with
     the stud's block-side tag and the blocks' own tags, seen by the gripper camera where the
     physics truly has the blocks (a tag behind a block or the stud is not seen)."""
@@ -216,7 +223,8 @@ def place_vision(robot: RobotModel, site: SimulatedSite, drawn: DrawnErrors, phy
 
     source = SimCell(site, robot, drawn=drawn).synthetic_source(
         driver.current_q, [seed, 17], moving=moving, occluders=occluders)
-    return PlaceVision(robot, SIM_CAMERA, markers, nominal_mount(robot), source, timing=timing)
+    return PlaceVision(robot, SIM_CAMERA, markers, nominal_mount(robot), source, timing=timing,
+                       move=move)
 
 
 def _views_per_marker(settings: TrialSettings) -> int:

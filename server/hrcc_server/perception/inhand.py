@@ -119,6 +119,42 @@ def measure_relative(detections: Sequence[Detection], neighbour: MarkerSpec,
     return RelativeMeasurement(neighbour.id, neighbour.component, gap, believed, correction)
 
 
+def face_seen_from(world_T_camera: np.ndarray, camera_T_tag: np.ndarray,
+                   believed_world_T_face: np.ndarray) -> np.ndarray:
+    """world_T_face of a neighbour's face as its tag was seen from ``world_T_camera`` (the
+    robot's belief: its kinematics and the mount): the believed face moved along its normal
+    to where the tag's centre was seen. Only that direction is taken: a tag taped flat on the
+    face fixes the face's position along its normal and nothing else, and the tag's turn
+    from one image (noisier than the stud's known orientation) over the 0.1 m from the tag
+    to the held item's corners would cost more than it gives."""
+    seen = (np.asarray(world_T_camera, float) @ np.asarray(camera_T_tag, float))[:3, 3]
+    normal = believed_world_T_face[:3, 2]
+    out = np.array(believed_world_T_face, float)
+    out[:3, 3] += float(normal @ (seen - out[:3, 3])) * normal
+    return out
+
+
+def relative_from_look(neighbour: MarkerSpec, seen_world_T_face: np.ndarray,
+                       believed_world_T_face: np.ndarray, item_vertices: np.ndarray,
+                       world_T_grip: np.ndarray, intended_gap: Optional[float] = None
+                       ) -> RelativeMeasurement:
+    """The relative measurement from a look at the neighbour before the grasp: its face as
+    seen then (``face_seen_from``) against the robot's belief, both in the robot's own world
+    frame, with the held item where the robot will put it (``world_T_grip``, its grip as
+    measured in the jaws). Seen from a look pose with the place's tool orientation and near
+    it, the face went through the same camera, mount and (nearby) kinematics as the held
+    item in the jaws, so their errors cancel in the gap to first order (docs/perception.md).
+    The correction makes the gap ``intended_gap`` (default: the believed one, which the plan
+    was made for; a placed item's neighbour gives the design's, as the plan was laid out from
+    the stud, not from where that item truly went)."""
+    vertices = np.asarray(item_vertices, float) @ world_T_grip[:3, :3].T + world_T_grip[:3, 3]
+    gap = face_clearance(seen_world_T_face, vertices)
+    believed = face_clearance(believed_world_T_face, vertices)
+    goal = believed if intended_gap is None else float(intended_gap)
+    correction = (goal - gap) * believed_world_T_face[:3, 2]
+    return RelativeMeasurement(neighbour.id, neighbour.component, gap, believed, correction)
+
+
 def in_view(camera: CameraModel, world_T_camera: np.ndarray, world_T_marker: np.ndarray,
             size: float, occluders: Sequence[Occluder] = ()) -> Optional[str]:
     """Would a tag at ``world_T_marker`` be seen from ``world_T_camera``? None if so, else why

@@ -228,7 +228,9 @@ def _flat_stack(item_type: str, marker_id: int, centre_xy, yaw: float, quantity:
 # camera sees in the jaws with the tool tilted beside the stud. Not in the scan's marker file.
 STUD_SIDE_TAG = 22
 STUD_SIDE_TAG_SIZE = 0.04
-STUD_SIDE_TAG_HEIGHT = 0.20  # m up the stud: above a held block at the pre-place pose
+# m up the stud (its centre): low on the face, where the first block will stand, seen from a
+# look pose just above the place (docs/perception.md, "The look pose")
+STUD_SIDE_TAG_HEIGHT = 0.035
 BLOCK_TAG_FIRST = 30  # block k of the stack (bottom first) carries tag 30 + k
 BLOCK_TAG_SIZE = 0.04
 

@@ -538,7 +538,6 @@ class Workflow:
         record, holding = None, False
         vision = self._vision()  # vision21: motions and corrections from the look
         for motion in plan.motions if vision is None else vision.motions(plan):
-            end = plan.segment(motion.segments[-1]).path[-1]
             trajectory = motion.trajectory if vision is None else vision.trajectory(motion)
             if len(motion.trajectory.positions) > 1:
                 if not self._execute(trajectory.to_joint_trajectory(),
@@ -550,8 +549,9 @@ class Workflow:
                               snapshots=self.snapshots())
                     return None
                 arrived = self.driver.current_q()
-                off = float(np.max(np.abs(arrived - (end if vision is None
-                                                     else trajectory.positions[-1]))))
+                end = plan.segment(motion.segments[-1]).path[-1] if vision is None \
+                    else trajectory.positions[-1]  # vision21: as sent (a look is no segment)
+                off = float(np.max(np.abs(arrived - end)))
                 if off > 1e-4:
                     LOG.warning("%s: %s ended %.6f from its planned end (q %s, planned %s)",
                                 target.id, "+".join(motion.segments), off,
@@ -583,9 +583,9 @@ class Workflow:
                             return None
                     dwell = self.settings.gripper_dwell
                     time.sleep(plan.gripper_dwell if dwell is None else dwell)
-            if vision is not None and motion.segments[-1] == "pre_place":  # vision21
-                self._vision_fault(target, vision.at_pre_place(target, plan,
-                                                               self.driver.current_q()))
+            if vision is not None:  # vision21: the image a look pose or the pre-place is for
+                self._vision_fault(target, vision.arrived(target, plan, motion.segments[-1],
+                                                          self.driver.current_q()))
         assert record is not None, "a pick-and-place plan always releases"
         self._commit(target, record, "robot")
         return record

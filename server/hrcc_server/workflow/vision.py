@@ -24,7 +24,7 @@ are millimetres; the planner's padding is 5-10 mm).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -36,7 +36,14 @@ from hrcc.stacks import item_in_grip
 
 from ..perception.camera import CameraModel
 from ..perception.detection import Detector
-from ..perception.inhand import in_view, measure_held, measure_relative
+from ..perception.inhand import (
+    face_clearance,
+    face_seen_from,
+    in_view,
+    measure_held,
+    measure_relative,
+    relative_from_look,
+)
 from ..perception.markers import MarkerConfig, MarkerSpec
 from ..planning.pick_place import Motion, TaskPlan, tilted_grasp
 from ..planning.robot import RobotModel
@@ -50,6 +57,13 @@ from ..planning.timing import (
 RELATIVE_REACH = 0.30  # m: a neighbour's tag this near the place can be the relative feature
 HELD_SEGMENTS = ("lift", "transfer", "pre_place", "place")
 AFTER_RELEASE = ("release", "retreat")
+LOOK, LOOK_BACK = "look", "look_back"  # the look pose's motions, before the grasp
+# The look pose: the place's TCP raised by the least of these (m) and moved toward the face by
+# one of LOOK_TOWARD, whichever first sees the neighbour's tag with LOOK_MARGIN x its size in
+# view (room for the errors): the nearer the place, the better the errors cancel.
+LOOK_RISES = tuple(round(0.02 + 0.01 * k, 2) for k in range(29))
+LOOK_TOWARD = (0.0, 0.02, 0.04, -0.02, -0.04)
+LOOK_MARGIN = 1.6
 
 
 @dataclass(frozen=True)
@@ -70,6 +84,9 @@ class PlaceVision:
     limits: VisionLimits = field(default_factory=VisionLimits)
     timing: TimingOptions = field(default_factory=TimingOptions)  # the planner's
     log: list[dict[str, Any]] = field(default_factory=list)  # one entry per place
+    # (start_q, goal_q) -> a collision-free Trajectory with nothing held, or None: the
+    # planner's, for the look pose before the grasp (None: no look pose is tried)
+    move: Callable[[np.ndarray, np.ndarray], Trajectory | None] | None = None
 
     def __post_init__(self) -> None:
         self.detector = Detector(self.camera, self.markers)
@@ -81,6 +98,11 @@ class PlaceVision:
         # The items of one stack share its tag's error, so they sit alike in the jaws: an item
         # not seen takes the shift last seen on one of its type (TCP frame, m).
         self._last_shift: dict[str, np.ndarray] = {}
+        # A placed item's carried tag, once seen in the jaws, is a neighbour's feature: its
+        # as-built pose is the robot's own record (component id -> marker id).
+        self._carried_by: dict[str, int] = {}
+        self._look: dict[str, Any] | None = None  # the look pose planned for this place
+        self._seen_face: np.ndarray | None = None  # the neighbour's face as the look saw it
 
     def grasp_tilts(self, tilts: Sequence[float], item_type: str) -> tuple[float, ...]:
         """The planner's grasp tilts (about the jaws' axis) reordered: first those whose camera
@@ -105,6 +127,7 @@ class PlaceVision:
         """What the loop will do with ``plan``, for its approval prompt's message."""
         self._shift, self._last = np.zeros(3), np.zeros(3)
         self._camera_T_grip, self._relative = None, None
+        self._look, self._seen_face = None, None
         if self.log and self.log[-1] is self._entry and self._entry["target"] == target.id \
                 and "marker" not in self._entry and not self._entry.get("grasped"):
             self.log.pop()  # the same Target offered again (a preview, a re-plan): one entry
@@ -116,14 +139,27 @@ class PlaceVision:
         world_T_grip = self.robot.fk(q) @ invert(plan.grip_T_tcp)
         occluder = self._item_box(target, world_T_grip)
         place = plan.placed_grip(self.robot)[:3, 3]
-        why_not = []
-        for spec, world_T_face in self._neighbour_faces(twin, target, place):
+        why_not, reasons = [], []
+        faces = sorted(self._neighbour_faces(twin, target, place),
+                       key=lambda f: float(np.linalg.norm(f[1][:3, 3] - place)))
+        for spec, world_T_face, _ in faces:
             reason = in_view(self.camera, world_T_camera, world_T_face, spec.size, [occluder])
             if reason is None:
                 self._relative = (spec, world_T_face)
                 return (f"; vision: the held {target.type} is measured in the jaws, and the "
                         f"gap to '{spec.component}' ({spec.label}) at the pre-place pose")
             why_not.append(f"{spec.label} of '{spec.component}' {reason}")
+            reasons.append(reason)
+        for (spec, world_T_face, intended), reason in zip(faces, reasons):  # a look first
+            look = self._look_pose(plan, spec, world_T_face)
+            if look is not None:
+                look["intended"] = intended
+                self._look = look
+                self._entry["look_rise_mm"] = round(look["rise"] * 1000, 1)
+                return (f"; vision: the held {target.type} is measured in the jaws, and the "
+                        f"gap to '{spec.component}' ({spec.label}) from a look pose "
+                        f"{look['rise'] * 1000:.0f} mm above the place before the grasp "
+                        f"(+{look['duration']:.1f} s; from the pre-place it is {reason})")
         note = ("no neighbour's tag within reach of the place" if not why_not else
                 "; ".join(why_not))
         self._entry["notes"].append(note)
@@ -131,7 +167,8 @@ class PlaceVision:
                 f"check falls back to the open-loop plan ({note})")
 
     def _neighbour_faces(self, twin: Any, target: Component, place: np.ndarray):
-        """Tags on as-built components near the place, facing it: (spec, world_T_face)."""
+        """Tags on as-built components near the place, facing it, and on items placed
+        before (seen in the jaws): (spec, world_T_face, the design's gap or None)."""
         as_built = getattr(twin, "as_built", {})
         for spec in self.markers:
             if spec.carried or spec.is_stack or spec.component == target.id:
@@ -142,7 +179,62 @@ class PlaceVision:
             face = pose @ invert(spec.offset)
             toward = place - face[:3, 3]
             if np.linalg.norm(toward) <= RELATIVE_REACH and float(face[:3, 2] @ toward) > 0:
-                yield spec, face
+                yield spec, face, None
+        for component, marker_id in self._carried_by.items():  # placed items' own tags
+            pose = as_built.get(component)
+            if pose is None or component == target.id:
+                continue
+            spec = self.markers.get(marker_id)
+            face = pose @ invert(spec.offset)
+            toward = place - face[:3, 3]
+            if np.linalg.norm(toward) <= RELATIVE_REACH and float(face[:3, 2] @ toward) > 0:
+                # the gap the design has between them (the plan lays both out alike)
+                design = item_in_grip(target).vertices @ target.grip_frame[:3, :3].T + \
+                    target.grip_frame[:3, 3]
+                yield spec, face, face_clearance(twin.design_frame(component) @
+                                                 invert(spec.offset), design)
+
+    def _look_pose(self, plan: TaskPlan, spec: MarkerSpec, world_T_face: np.ndarray
+                   ) -> dict[str, Any] | None:
+        """A pose to see ``spec`` from before the grasp, and the motions there and back: the
+        place's TCP, turned as at the place, raised and moved toward the face as little as
+        lets the camera see the tag (None: none seen, or no collision-free motion)."""
+        if self.move is None or plan.release_q is None:
+            return None
+        q_place = np.asarray(plan.release_q, float)
+        world_T_tcp = self.robot.fk(q_place)
+        tcp_T_camera = invert(world_T_tcp) @ self.robot.frame_pose(q_place, "flange") @ \
+            self.flange_T_camera
+        toward = -world_T_face[:3, 2].copy()
+        toward[2] = 0.0
+        toward /= max(float(np.linalg.norm(toward)), 1e-9)
+        start = plan.segments[0].path[0]
+        tried = 0
+        for rise in LOOK_RISES:
+            for step in LOOK_TOWARD:
+                offset = np.array([0.0, 0.0, rise]) + step * toward
+                camera = translation_matrix(offset) @ world_T_tcp @ tcp_T_camera
+                if in_view(self.camera, camera, world_T_face, spec.size * LOOK_MARGIN) is not None:
+                    continue
+                q = q_place.copy()
+                for _ in range(6):  # damped least squares to the raised TCP, not turned
+                    q = q + _step(self.robot, q, world_T_tcp[:3, 3] + offset
+                                  - self.robot.fk(q)[:3, 3])
+                reached = self.robot.fk(q)
+                if np.linalg.norm(reached[:3, 3] - world_T_tcp[:3, 3] - offset) > 1e-4 or \
+                        in_view(self.camera, reached @ tcp_T_camera, world_T_face,
+                                spec.size) is not None:
+                    continue
+                there = self.move(start, q)
+                back = self.move(q, start) if there is not None else None
+                if there is not None and back is not None:
+                    return {"spec": spec, "face": world_T_face, "q": q, "rise": rise,
+                            "there": there, "back": back,
+                            "duration": there.duration + back.duration}
+                tried += 1
+                if tried >= 3:  # the planner refused three poses: no look here
+                    return None
+        return None
 
     @staticmethod
     def _item_box(target: Component, world_T_grip: np.ndarray):
@@ -172,7 +264,7 @@ class PlaceVision:
                 plan.grip_T_tcp = invert(assumed)
                 self._entry.update(in_hand_mm=None, assumed_mm=round(
                     float(np.linalg.norm(last)) * 1000, 3))
-            return None
+            return self._relative_from_look(target, plan)
         if held.shift_mm > self.limits.max_in_hand_m * 1000:
             return (f"the held {target.type} is {held.shift_mm:.1f} mm from where the plan "
                     f"assumed it in the jaws, beyond the {self.limits.max_in_hand_m * 1000:.1f} "
@@ -185,16 +277,21 @@ class PlaceVision:
         plan.grip_T_tcp = invert(held.tcp_T_grip)  # the record at release uses what was seen
         self._entry.update(in_hand_mm=round(held.shift_mm, 3),
                            mode=wire.PlaceSensing.IN_HAND.value, marker=held.marker_id)
-        return None
+        self._carried_by[target.id] = held.marker_id
+        return self._relative_from_look(target, plan)
 
     # -- the motions -------------------------------------------------------------------------
 
     def motions(self, plan: TaskPlan) -> list[Motion]:
         """The plan's motions; with a relative look, the held motion stops at the pre-place
         (its segments timed alone, from rest to rest) so one image can be taken there."""
+        look = []
+        if self._look is not None:  # before the grasp: there and back, nothing held
+            look = [Motion((name,), self._look[key], (0.0,), None)
+                    for name, key in ((LOOK, "there"), (LOOK_BACK, "back"))]
         if self._relative is None:
-            return list(plan.motions)
-        out = []
+            return look + list(plan.motions)
+        out = look
         for motion in plan.motions:
             if "pre_place" not in motion.segments or motion.segments[-1] == "pre_place":
                 out.append(motion)
@@ -210,6 +307,49 @@ class PlaceVision:
         starts = np.cumsum([0.0] + [p.duration for p in parts[:-1]])
         return Motion(tuple(names), concatenate_trajectories(parts, [0.0] * len(parts)),
                       tuple(float(s) for s in starts), gripper)
+
+    def arrived(self, target: Component, plan: TaskPlan, segment: str,
+                q: np.ndarray) -> str | None:
+        """After a motion ending with ``segment``: the image its pose is for (the look pose,
+        the pre-place); None or a fault's reason."""
+        if segment == LOOK and self._look is not None:
+            self._look_image(q)
+            return None
+        if segment == "pre_place":
+            return self.at_pre_place(target, plan, q)
+        return None
+
+    def _look_image(self, q: np.ndarray) -> None:
+        spec, believed = self._look["spec"], self._look["face"]
+        seen = [d for d in self.detector.detect(self.source.grab())
+                if d.spec is not None and d.spec.key == spec.key]
+        if not seen:
+            self._entry["notes"].append(f"{spec.label} not found in the look pose's image: "
+                                        "the open-loop last approach")
+            return
+        detection = min(seen, key=lambda d: d.quality.reprojection_error)
+        world_T_camera = self.robot.frame_pose(q, "flange") @ self.flange_T_camera
+        self._seen_face = face_seen_from(world_T_camera, detection.camera_T_marker, believed)
+
+    def _relative_from_look(self, target: Component, plan: TaskPlan) -> str | None:
+        """After the in-hand look: the gap to the face the look saw, with the held item where
+        the plan (moved by the in-hand shift) puts it; added to the approach's shift."""
+        if self._seen_face is None or self._look is None:
+            return None
+        spec = self._look["spec"]
+        world_T_grip = translation_matrix(self._shift) @ self.robot.fk(plan.release_q) @ \
+            invert(plan.grip_T_tcp)
+        relative = relative_from_look(spec, self._seen_face, self._look["face"],
+                                      item_in_grip(target).vertices, world_T_grip,
+                                      self._look.get("intended"))
+        if relative.correction_mm > self.limits.max_relative_m * 1000:
+            return (f"the gap to '{spec.component}' measured {relative.gap * 1000:.1f} mm "
+                    f"against the plan's {relative.believed_gap * 1000:.1f} mm: a correction "
+                    f"beyond the {self.limits.max_relative_m * 1000:.1f} mm vision may make")
+        self._shift = self._shift + relative.correction
+        self._entry.update(relative_mm=round(relative.correction_mm, 3),
+                           mode=wire.PlaceSensing.RELATIVE.value, neighbour=spec.id)
+        return None
 
     def at_pre_place(self, target: Component, plan: TaskPlan, q: np.ndarray) -> str | None:
         """After a motion ending at the pre-place: the relative image; None or a fault."""
