@@ -19,7 +19,12 @@ from hrcc_server.planning.timing import TimingOptions
 from hrcc_server.robot_server import HOME_RAIL
 from hrcc_server.sim.cell import SIM_CAMERA, SimCell
 from hrcc_server.sim.kinematic import KinematicRobot
-from hrcc_server.sim.site import block_end_tag, block_site, block_vision_markers
+from hrcc_server.sim.site import (
+    block_end_tag,
+    block_site,
+    block_vision_markers,
+    block_vision_tags,
+)
 from hrcc_server.twin import Twin
 from hrcc_server.workflow.cell import CellPlanner, LoggingGripper
 from hrcc_server.workflow.deciders import AutoDecider
@@ -59,17 +64,20 @@ class Tripwire:
 
 
 def _cell(robot, sensing, offset_m=0.0, limits=VisionLimits(), high_m=0.0, floor_tag=None,
-          plan=None):
+          plan=None, stud_off_m=None):
     """One block to place beside the stud (1 mm), the site's truth in the twin; the camera
     renders the held block's tag where it truly is: ``offset_m`` along the block and
     ``high_m`` up from where the plan assumes it in the jaws. ``floor_tag``: world_T_marker
     of a tag taped on the floor (marker 40, a relative feature of the 'floor'). ``plan``: what
-    the planner returns (a copy each time: the same plan seed 1 gives, planned once)."""
+    the planner returns (a copy each time: the same plan seed 1 gives, planned once).
+    ``stud_off_m``: the look before the grasp is on (the planner's moves), the stud's
+    block-side tag drawn where the stud is, and the twin believes the stud this far off along
+    the gap (+x: toward the blocks)."""
     site = block_site(0, 0.001, 0.0, RELEASE_HEIGHT)
     twin = Twin()
     twin.load(site.design)
     for name, pose in site.truth.items():
-        twin.detected(name, pose)
+        twin.detected(name, translation_matrix([stud_off_m or 0.0, 0, 0]) @ pose)
     for stack in site.stacks.values():
         twin.stack_seen(stack.type, stack.world_T_bottom, stack.quantity, stack.pitch)
     tilts = tuple(math.radians(t) for t in (-25, 0, 25, -40, 40))  # one the camera sees first
@@ -102,11 +110,19 @@ def _cell(robot, sensing, offset_m=0.0, limits=VisionLimits(), high_m=0.0, floor
         if found and high_m:
             found = [(i, size, translation_matrix([0, 0, high_m]) @ pose)
                      for i, size, pose in found]
+        if stud_off_m is not None:
+            found += block_vision_tags(site, [])[:1]  # the stud's block-side tag
         return found + ([(40, 0.04, floor_tag)] if floor_tag is not None else [])
 
     markers = MarkerConfig.from_dict({"marker": entries})
     source = SimCell(site, robot).synthetic_source(driver.current_q, 3, moving=tags)
     vision = PlaceVision(robot, SIM_CAMERA, markers, nominal_mount(robot), source, limits)
+    if stud_off_m is not None:
+        def move(start, goal):
+            found = planner.move(twin, start, goal, 0, segment="look")
+            return found.trajectory if found.ok else None
+
+        vision.move = move
     after_grasp = vision.after_grasp
 
     def seen_after_grasp(target, plan, q):
@@ -218,3 +234,40 @@ def test_a_relative_feature_in_view_stops_at_the_pre_place_and_corrects_the_last
     start = np.asarray(place["points"][0]["positions"], float)
     assert np.max(np.abs(start - driver.streams[labels.index("place") - 1][1]["points"][-1][
         "positions"])) < 1e-9  # the corrected approach starts where the robot stands
+
+
+def test_a_look_before_the_grasp_finds_the_stud_1_mm_nearer_and_the_place_keeps_the_gap(
+        robot, first_plan):
+    """The stud's block-side tag is hidden from the pre-place, so the approval says the robot
+    first looks at it from a look pose and back; the twin believes the stud 1 mm farther from
+    the blocks than it is: the look finds it 1 mm nearer (within 0.2 mm) and the place stops
+    1 mm farther along the gap, the block's end tag saying it sits as assumed."""
+    site, workflow, driver, decider, vision, held = _cell(
+        robot, Sensing.CLOSED, plan=first_plan, stud_off_m=-0.001)
+    result = workflow.install([site.design.targets_in_order()[0]])
+    assert result.status == "installed"
+    approval = next(p for p in decider.prompts if p.kind == PromptKind.APPROVE_PLAN)
+    assert "the gap to 'stud' (marker 22) from a look pose" in approval.message, approval
+    labels = [a.rsplit(":", 1)[-1] for a, _ in driver.streams]
+    assert labels[:2] == ["look", "look_back"], labels  # before anything else, nothing held
+    entry = vision.log[-1]
+    assert entry["mode"] == "relative" and entry["neighbour"] == 22, entry
+    assert abs(entry["relative_mm"] - 1.0) < 0.2 and entry["in_hand_mm"] < 0.2, entry
+    planned = robot.fk(held["plan"].release_q)
+    moved = robot.fk(_release_q(driver))[:3, 3] - planned[:3, 3]
+    assert abs(moved[0] - 0.001) < 0.0002 and np.hypot(moved[1], moved[2]) < 0.0002, moved
+    back = np.asarray(driver.streams[1][1]["points"][-1]["positions"], float)
+    assert np.allclose(back, driver.streams[0][1]["points"][0]["positions"])  # and back
+
+
+def test_the_control_without_a_relative_check_says_its_fallback(robot, first_plan):
+    """The negative control (``hrcc experiment gaps --no-relative``): with a look possible,
+    the relative check is off and every approval says so; only the in-hand look runs."""
+    site, workflow, driver, decider, vision, held = _cell(
+        robot, Sensing.CLOSED, plan=first_plan, stud_off_m=-0.001)
+    vision.relative = False
+    assert workflow.install([site.design.targets_in_order()[0]]).status == "installed"
+    approval = next(p for p in decider.prompts if p.kind == PromptKind.APPROVE_PLAN)
+    assert "falls back to the open-loop plan (the relative check is off)" in approval.message
+    assert not any(a.endswith(":look") for a, _ in driver.streams)
+    assert vision.log[-1]["mode"] == "in_hand"

@@ -60,6 +60,9 @@ def register(subparsers) -> None:
                         "(the held item measured before the place), guarded (closed, and a "
                         "panel pressed on by force: experimental, seats no panel yet), or both "
                         "(open and closed side by side on the same seeds); default closed")
+    parser.add_argument("--no-relative", dest="relative", action="store_false",
+                        help="gaps, closed: no relative check before the place (the negative "
+                        "control: only the in-hand look; each approval says the fallback)")
     parser.add_argument("--error-scale", type=_scale, default=1.0, metavar="K",
                         help="multiply every error source of the model by K (e.g. 2); "
                         "default 1")
@@ -142,7 +145,7 @@ def _run(args) -> int:
         "table": args.table, "trials": args.trials, "seed": args.seed, "errors": errors_name,
         "error_scale": args.error_scale, "error_model": errors.to_dict(),
         "perception": perception, "aware": args.aware, "conflicts": args.conflicts,
-        "sensing": args.sensing, **execution.to_dict(),
+        "sensing": args.sensing, "relative": args.relative, **execution.to_dict(),
     }
     from .runs import run_blocks, run_drywall, run_gaps
 

@@ -103,11 +103,11 @@ def gap_trials(gaps: list[float], trials: int, seed: int, errors: ErrorModel, pe
 
 
 def gap_jobs(gaps: list[float], trials: int, seed: int, errors: ErrorModel, perception: str,
-             aware: bool, conflicts: str = "half", sensing: Sensing = Sensing.CLOSED
-             ) -> list[BlockJob]:
+             aware: bool, conflicts: str = "half", sensing: Sensing = Sensing.CLOSED,
+             relative: bool = True) -> list[BlockJob]:
     return [BlockJob(TrialSettings(gap, conflict=_conflict(conflicts, k), seed=seed + k,
                                    errors=errors, perception=perception, aware=aware,
-                                   sensing=sensing),
+                                   sensing=sensing, relative=relative),
                      f"{sensing.value} loop, gap {gap * 1000:g} mm, trial {k + 1}")
             for gap in gaps for k in range(trials)]
 
@@ -125,7 +125,8 @@ def run_gaps(console: Console, gaps: list[float], trials: int, seed: int, errors
     the sensing and plots the two together."""
     modes = senses(sensing)
     jobs = [job for mode in modes for job in gap_jobs(gaps, trials, seed, errors, perception,
-                                                       aware, conflicts, mode)]
+                                                       aware, conflicts, mode,
+                                                       settings.get("relative", True))]
     results = run_trials(jobs, execution, "Table 3 trials", console)
     tables, written = {}, []
     for mode in modes:

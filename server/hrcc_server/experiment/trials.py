@@ -67,6 +67,7 @@ class TrialSettings:
     # adaptation input the planner cannot see through: the experiment must be able to fail)
     stud_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
     sensing: Sensing = Sensing.CLOSED  # open: the plan run blind after the grasp
+    relative: bool = True  # closed: the relative check (False: the control, in-hand only)
 
 
 @dataclass
@@ -167,7 +168,8 @@ def run_trial(robot: RobotModel, settings: TrialSettings) -> TrialResult:
     scan_record["move_to_extra_view"] = workflow.move_to_extra_view
     if settings.sensing.looks and settings.perception != "truth":  # vision21
         workflow.vision = place_vision(robot, site, drawn, physics, driver, settings.seed,
-                                       timing, lambda a, b: _free_move(planner, twin, a, b))
+                                       timing, lambda a, b: _free_move(planner, twin, a, b),
+                                       settings.relative)
         planner.options = replace(planner.options, grasp_tilts=workflow.vision.grasp_tilts(
             planner.options.grasp_tilts, "block"))  # grasps it can measure first
     report = workflow.run()
@@ -199,7 +201,8 @@ def _free_move(planner: CellPlanner, twin: Twin, start: np.ndarray, goal: np.nda
 
 
 def place_vision(robot: RobotModel, site: SimulatedSite, drawn: DrawnErrors, physics,
-                 driver: KinematicRobot, seed: int, timing: TimingOptions, move=None):
+                 driver: KinematicRobot, seed: int, timing: TimingOptions, move=None,
+                 relative: bool = True):
     """vision21: the workflow's look before the place on the block site: the marker file with
     the stud's block-side tag and the blocks' own tags, seen by the gripper camera where the
     physics truly has the blocks (a tag behind a block or the stud is not seen)."""
@@ -224,7 +227,7 @@ def place_vision(robot: RobotModel, site: SimulatedSite, drawn: DrawnErrors, phy
     source = SimCell(site, robot, drawn=drawn).synthetic_source(
         driver.current_q, [seed, 17], moving=moving, occluders=occluders)
     return PlaceVision(robot, SIM_CAMERA, markers, nominal_mount(robot), source, timing=timing,
-                       move=move)
+                       move=move, relative=relative)
 
 
 def _views_per_marker(settings: TrialSettings) -> int:

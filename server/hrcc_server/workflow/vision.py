@@ -87,6 +87,7 @@ class PlaceVision:
     # (start_q, goal_q) -> a collision-free Trajectory with nothing held, or None: the
     # planner's, for the look pose before the grasp (None: no look pose is tried)
     move: Callable[[np.ndarray, np.ndarray], Trajectory | None] | None = None
+    relative: bool = True  # False: no relative check at all (a negative control)
 
     def __post_init__(self) -> None:
         self.detector = Detector(self.camera, self.markers)
@@ -140,7 +141,7 @@ class PlaceVision:
         occluder = self._item_box(target, world_T_grip)
         place = plan.placed_grip(self.robot)[:3, 3]
         why_not, reasons = [], []
-        faces = sorted(self._neighbour_faces(twin, target, place),
+        faces = sorted(self._neighbour_faces(twin, target, place) if self.relative else [],
                        key=lambda f: float(np.linalg.norm(f[1][:3, 3] - place)))
         for spec, world_T_face, _ in faces:
             reason = in_view(self.camera, world_T_camera, world_T_face, spec.size, [occluder])
@@ -160,7 +161,8 @@ class PlaceVision:
                         f"gap to '{spec.component}' ({spec.label}) from a look pose "
                         f"{look['rise'] * 1000:.0f} mm above the place before the grasp "
                         f"(+{look['duration']:.1f} s; from the pre-place it is {reason})")
-        note = ("no neighbour's tag within reach of the place" if not why_not else
+        note = ("the relative check is off" if not self.relative else
+                "no neighbour's tag within reach of the place" if not why_not else
                 "; ".join(why_not))
         self._entry["notes"].append(note)
         return (f"; vision: the held {target.type} is measured in the jaws; the relative "
