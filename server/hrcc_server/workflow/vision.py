@@ -88,6 +88,10 @@ class PlaceVision:
     # planner's, for the look pose before the grasp (None: no look pose is tried)
     move: Callable[[np.ndarray, np.ndarray], Trajectory | None] | None = None
     relative: bool = True  # False: no relative check at all (a negative control)
+    # A placed item's own carried tag as the next one's neighbour (off: measured to drift
+    # 0.8 mm a block, docs/perception.md); else a line laid out from an as-built neighbour
+    # moves with what its look saw.
+    chain: bool = False
 
     def __post_init__(self) -> None:
         self.detector = Detector(self.camera, self.markers)
@@ -103,6 +107,9 @@ class PlaceVision:
         # as-built pose is the robot's own record (component id -> marker id).
         self._carried_by: dict[str, int] = {}
         self._look: dict[str, Any] | None = None  # the look pose planned for this place
+        # item type -> (the as-built neighbour's spec, world m): what a look at it moved the
+        # first place by, which every later item of the line laid out from it moves by too
+        self._line: dict[str, tuple[MarkerSpec, np.ndarray]] = {}
         self._seen_face: np.ndarray | None = None  # the neighbour's face as the look saw it
 
     def grasp_tilts(self, tilts: Sequence[float], item_type: str) -> tuple[float, ...]:
@@ -161,6 +168,12 @@ class PlaceVision:
                         f"gap to '{spec.component}' ({spec.label}) from a look pose "
                         f"{look['rise'] * 1000:.0f} mm above the place before the grasp "
                         f"(+{look['duration']:.1f} s; from the pre-place it is {reason})")
+        line = self._line.get(target.type or "") if self.relative else None
+        if line is not None and not why_not:
+            self._entry["line_mm"] = round(float(np.linalg.norm(line[1])) * 1000, 3)
+            return (f"; vision: the held {target.type} is measured in the jaws, and moved "
+                    f"{self._entry['line_mm']:.1f} mm with the line, as the look at "
+                    f"'{line[0].component}' ({line[0].label}) saw it")
         note = ("the relative check is off" if not self.relative else
                 "no neighbour's tag within reach of the place" if not why_not else
                 "; ".join(why_not))
@@ -182,7 +195,7 @@ class PlaceVision:
             toward = place - face[:3, 3]
             if np.linalg.norm(toward) <= RELATIVE_REACH and float(face[:3, 2] @ toward) > 0:
                 yield spec, face, None
-        for component, marker_id in self._carried_by.items():  # placed items' own tags
+        for component, marker_id in self._carried_by.items() if self.chain else ():
             pose = as_built.get(component)
             if pose is None or component == target.id:
                 continue
@@ -336,7 +349,12 @@ class PlaceVision:
     def _relative_from_look(self, target: Component, plan: TaskPlan) -> str | None:
         """After the in-hand look: the gap to the face the look saw, with the held item where
         the plan (moved by the in-hand shift) puts it; added to the approach's shift."""
-        if self._seen_face is None or self._look is None:
+        if self._look is None:
+            line = self._line.get(target.type or "")
+            if line is not None and "line_mm" in self._entry:  # moved with the line
+                self._shift = self._shift + line[1]
+            return None
+        if self._seen_face is None:
             return None
         spec = self._look["spec"]
         world_T_grip = translation_matrix(self._shift) @ self.robot.fk(plan.release_q) @ \
@@ -349,6 +367,8 @@ class PlaceVision:
                     f"against the plan's {relative.believed_gap * 1000:.1f} mm: a correction "
                     f"beyond the {self.limits.max_relative_m * 1000:.1f} mm vision may make")
         self._shift = self._shift + relative.correction
+        if self._look.get("intended") is None:  # an as-built neighbour: the line's anchor
+            self._line[target.type or ""] = (spec, relative.correction)
         self._entry.update(relative_mm=round(relative.correction_mm, 3),
                            mode=wire.PlaceSensing.RELATIVE.value, neighbour=spec.id)
         return None
