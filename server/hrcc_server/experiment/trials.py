@@ -187,8 +187,8 @@ def run_trial(robot: RobotModel, settings: TrialSettings) -> TrialResult:
 
 def trial_planner_options(timing: TimingOptions) -> PickPlaceOptions:
     """The planner's options in a trial: the served ones with budgets no neighbour's load
-    runs out (a search that succeeds does so in well under a second; the budget only decides
-    when a hopeless one gives up)."""
+    runs out (on a quiet machine the served ones suffice; these only decide when a hopeless
+    search gives up)."""
     return PickPlaceOptions(timing=timing, time_budget=TRIAL_TASK_BUDGET_S,
                             motion=MotionOptions(time_budget=TRIAL_SEARCH_BUDGET_S))
 
