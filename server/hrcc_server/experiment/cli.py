@@ -60,9 +60,10 @@ def register(subparsers) -> None:
                         "(the held item measured before the place), guarded (closed, and a "
                         "panel pressed on by force: experimental, seats no panel yet), or both "
                         "(open and closed side by side on the same seeds); default closed")
-    parser.add_argument("--no-relative", dest="relative", action="store_false",
-                        help="gaps, closed: no relative check before the place (the negative "
-                        "control: only the in-hand look; each approval says the fallback)")
+    parser.add_argument("--relative", action=argparse.BooleanOptionalAction, default=False,
+                        help="gaps, closed: also the relative check from a look pose before "
+                        "the grasp (experimental: measured worse than the in-hand look alone, "
+                        "docs/experiments.md); default off, each approval saying the fallback")
     parser.add_argument("--error-scale", type=_scale, default=1.0, metavar="K",
                         help="multiply every error source of the model by K (e.g. 2); "
                         "default 1")

@@ -104,7 +104,7 @@ def gap_trials(gaps: list[float], trials: int, seed: int, errors: ErrorModel, pe
 
 def gap_jobs(gaps: list[float], trials: int, seed: int, errors: ErrorModel, perception: str,
              aware: bool, conflicts: str = "half", sensing: Sensing = Sensing.CLOSED,
-             relative: bool = True) -> list[BlockJob]:
+             relative: bool = False) -> list[BlockJob]:
     return [BlockJob(TrialSettings(gap, conflict=_conflict(conflicts, k), seed=seed + k,
                                    errors=errors, perception=perception, aware=aware,
                                    sensing=sensing, relative=relative),
@@ -126,7 +126,7 @@ def run_gaps(console: Console, gaps: list[float], trials: int, seed: int, errors
     modes = senses(sensing)
     jobs = [job for mode in modes for job in gap_jobs(gaps, trials, seed, errors, perception,
                                                        aware, conflicts, mode,
-                                                       settings.get("relative", True))]
+                                                       settings.get("relative", False))]
     results = run_trials(jobs, execution, "Table 3 trials", console)
     tables, written = {}, []
     for mode in modes:

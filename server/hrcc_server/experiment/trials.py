@@ -67,7 +67,9 @@ class TrialSettings:
     # adaptation input the planner cannot see through: the experiment must be able to fail)
     stud_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
     sensing: Sensing = Sensing.CLOSED  # open: the plan run blind after the grasp
-    relative: bool = True  # closed: the relative check (False: the control, in-hand only)
+    # closed: the relative check from a look before the grasp too (off: the in-hand look
+    # alone, which measured better: docs/experiments.md)
+    relative: bool = False
 
 
 @dataclass
