@@ -23,6 +23,7 @@ from hrcc.wire_messages import ApprovalToken, TokenPurpose
 
 from ..perception.fusion import FusionSettings, ScanResult, fuse
 from ..perception.scan import Scanner
+from ..planning.motion import MotionOptions
 from ..planning.pick_place import PickPlaceOptions
 from ..planning.robot import RobotModel
 from ..planning.timing import TimingOptions
@@ -46,6 +47,11 @@ GAP_DIRECTION = np.array([1.0, 0.0, 0.0])  # the line of blocks runs +x away fro
 PERCEPTIONS = ("single", "fused", "truth")
 MORE_VIEWS_ROUNDS = 2
 CLOSE_VIEW_DISTANCE = 0.45  # m: the extra views, closer than the scan's 0.8 m (a shorter lever)
+# s of wall clock the planner may take per task / per free search in a trial: the served
+# defaults (10 s / 2 s) are for a person waiting; a trial must measure the robot, not the
+# machine's load, and at load 21 those ran out (docs/experiments.md, "Trials and the clock").
+TRIAL_TASK_BUDGET_S = 120.0
+TRIAL_SEARCH_BUDGET_S = 30.0
 
 
 @dataclass(frozen=True)
@@ -62,6 +68,9 @@ class TrialSettings:
     # adaptation input the planner cannot see through: the experiment must be able to fail)
     stud_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
     sensing: Sensing = Sensing.CLOSED  # open: the plan run blind after the grasp
+    # closed: the relative check from a look before the grasp too (off: the in-hand look
+    # alone, which measured better: docs/experiments.md)
+    relative: bool = False
 
 
 @dataclass
@@ -144,7 +153,7 @@ def run_trial(robot: RobotModel, settings: TrialSettings) -> TrialResult:
     twin = Twin()
     twin.load(site.design)
     timing = TimingOptions(tcp_speed_cap=TCP_SPEED)
-    planner = CellPlanner(robot, PickPlaceOptions(timing=timing))
+    planner = CellPlanner(robot, trial_planner_options(timing))
     decider = TrialDecider()
     scan_record: dict[str, Any] = {}
     cell = SimCell(site, robot)
@@ -163,7 +172,8 @@ def run_trial(robot: RobotModel, settings: TrialSettings) -> TrialResult:
     scan_record["move_to_extra_view"] = workflow.move_to_extra_view
     if settings.sensing.looks and settings.perception != "truth":  # vision21
         workflow.vision = place_vision(robot, site, drawn, physics, driver, settings.seed,
-                                       timing)
+                                       timing, lambda a, b: _free_move(planner, twin, a, b),
+                                       settings.relative)
         planner.options = replace(planner.options, grasp_tilts=workflow.vision.grasp_tilts(
             planner.options.grasp_tilts, "block"))  # grasps it can measure first
     report = workflow.run()
@@ -179,8 +189,24 @@ def run_trial(robot: RobotModel, settings: TrialSettings) -> TrialResult:
     return result
 
 
+def trial_planner_options(timing: TimingOptions) -> PickPlaceOptions:
+    """The planner's options in a trial: the served ones with budgets no neighbour's load
+    runs out (on a quiet machine the served ones suffice; these only decide when a hopeless
+    search gives up)."""
+    return PickPlaceOptions(timing=timing, time_budget=TRIAL_TASK_BUDGET_S,
+                            motion=MotionOptions(time_budget=TRIAL_SEARCH_BUDGET_S))
+
+
+def _free_move(planner: CellPlanner, twin: Twin, start: np.ndarray, goal: np.ndarray):
+    """The look pose's motions: the planner's collision-free move (seed 0: the same path
+    whatever the trial), or None."""
+    move = planner.move(twin, start, goal, 0, segment="look")
+    return move.trajectory if move.ok else None
+
+
 def place_vision(robot: RobotModel, site: SimulatedSite, drawn: DrawnErrors, physics,
-                 driver: KinematicRobot, seed: int, timing: TimingOptions):
+                 driver: KinematicRobot, seed: int, timing: TimingOptions, move=None,
+                 relative: bool = True):
     """vision21: the workflow's look before the place on the block site: the marker file with
     the stud's block-side tag and the blocks' own tags, seen by the gripper camera where the
     physics truly has the blocks (a tag behind a block or the stud is not seen)."""
@@ -204,7 +230,8 @@ def place_vision(robot: RobotModel, site: SimulatedSite, drawn: DrawnErrors, phy
 
     source = SimCell(site, robot, drawn=drawn).synthetic_source(
         driver.current_q, [seed, 17], moving=moving, occluders=occluders)
-    return PlaceVision(robot, SIM_CAMERA, markers, nominal_mount(robot), source, timing=timing)
+    return PlaceVision(robot, SIM_CAMERA, markers, nominal_mount(robot), source, timing=timing,
+                       move=move, relative=relative)
 
 
 def _views_per_marker(settings: TrialSettings) -> int:
@@ -400,7 +427,7 @@ def run_drywall_trial(robot: RobotModel, seed: int, errors: ErrorModel,
     driver = PhysicsRobot(robot.home(HOME_RAIL), physics, drawn)
     twin = Twin()
     twin.load(site.design)
-    planner = CellPlanner(robot, PickPlaceOptions(timing=TimingOptions(tcp_speed_cap=TCP_SPEED)))
+    planner = CellPlanner(robot, trial_planner_options(TimingOptions(tcp_speed_cap=TCP_SPEED)))
     cell = SimCell(site, robot)
     settings = TrialSettings(0.0, False, seed, errors, perception, aware=False)
 
