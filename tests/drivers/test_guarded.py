@@ -123,9 +123,31 @@ def test_a_biased_a_dead_or_a_missing_sensor_is_a_named_fault_before_any_motion(
     assert blind.result().fault == NO_SENSOR
 
 
-def test_a_force_above_the_limit_stops_with_a_named_fault():
-    result = _run(_guard(press_step_m=2e-5, force_gain_m_per_n=1e-6), _wall(0.008, 1e8))
-    assert result.fault == OVER_FORCE, result
+def _knock(cycle, force):
+    """A force of its own from ``cycle`` on (an obstacle moved into the tool's way)."""
+    return lambda guard: force if guard.cycles > cycle else np.zeros(6)
+
+
+@pytest.mark.parametrize("force, what", [([0, 0, 120.0, 0, 0, 0], "pressing on"),
+                                         ([75.0, 0, 0, 0, 0, 0], "sideways")])
+def test_a_force_above_its_limit_stops_with_a_named_fault_within_20_ms(force, what):
+    """Beyond 80 N pressing on or 60 N sideways for 5 cycles: stopped where it stands (the
+    sideways yield gives way 2 mm at most, it does not flee)."""
+    guard = _guard()
+    result = _run(guard, _knock(200, np.array(force, float)))
+    assert result.fault == OVER_FORCE and what in result.reason, result
+    assert result.cycles <= 200 + 5 + 3, result  # 5 cycles over, the sensor's latency
+    assert np.linalg.norm(guard.lateral) <= 0.002 + 1e-12
+
+
+def test_the_guard_seats_on_a_stiff_face_without_a_knock():
+    """Stiffness-aware: an edge's touch (1e6 N/m, 0.3 mm) then the board on its patches
+    (3e7 N/m, ten times the loop's floor), met slowly enough that the press stays within
+    20 N of the set force."""
+    edge, seat = _wall(0.008, 1e6), _wall(0.0083, 3e7 - 1e6)
+    result = _run(_guard(), lambda guard: edge(guard) + seat(guard))
+    assert result.state == SEATED, result
+    assert result.peak_force_n < 30.0 + 20.0, result
 
 
 def test_limits_outside_the_safe_range_are_refused_naming_the_figure():

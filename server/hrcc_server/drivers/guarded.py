@@ -11,14 +11,24 @@ of the face's uncertainty along its normal). From there :class:`GuardedPlace`, c
 2. **approach** along the normal at ``speed_m_s`` (at most 10 mm/s) until the pressing force
    passes ``contact_n``; past ``distance`` (the standoff and as far again beyond the believed
    face) without contact it stops with :data:`NO_CONTACT` — it never pushes on;
-3. **press**: a force loop holds ``force_n`` along the normal, and the torques about the
-   in-plane axes are zeroed by small rotations about the TCP (at most ``max_rotation_rad``):
-   the panel turns flat onto the frame. Held within ``window_n`` and ``torque_window_nm`` for
-   ``hold_cycles`` it is **seated**: the caller releases it. Not within ``settle_s``:
-   :data:`NOT_SETTLED`;
-4. at any time a force beyond ``max_force_n`` pressing the item on (or sideways) stops it with
-   :data:`OVER_FORCE`. The frame's magnets pull the item on as it nears them (hundreds of N
-   in contact): that pull is no harm and no contact, so it is not limited.
+3. **press**: an admittance (the scheme of KUKA.ForceTorqueControl's pressing and of
+   ros2_control's admittance controller, here as a per-cycle position offset on the RSI
+   correction): along the normal the TCP moves a share (``loop_gain``) of the force error
+   over the contact's stiffness each cycle toward ``force_n``; sideways it yields to the
+   force (set 0 N, within ``max_lateral_m``); about the in-plane axes it yields to the torque
+   by rotations about the TCP (set 0 N m, within ``max_rotation_rad``): the panel turns flat
+   onto the frame. **Stiffness-aware**: both stiffnesses are measured as it goes (the force's
+   change over the motion's, remembered for a while) and the speed is limited so that the
+   latency lets through at most ``overshoot_n`` (``overshoot_nm``): a board pivoting on an
+   edge or drawn on by the magnets moves at up to ``press_speed_m_s``, one meeting its last
+   patches (~10x stiffer) at a few hundredths of a mm/s, without the magnets' snap; an
+   excess beyond the window is backed off at ``relief_gain``. Held within ``window_n`` and
+   ``torque_window_nm`` for ``hold_cycles`` it is **seated**: the caller releases it. Not
+   within ``settle_s``: :data:`NOT_SETTLED`;
+4. at any time a force beyond ``max_force_n`` pressing the item on, or ``max_lateral_n``
+   sideways (an edge's friction), for ``over_cycles`` stops it with :data:`OVER_FORCE`. The
+   frame's magnets pull the item on as it nears them (hundreds of N in contact): that pull is
+   no harm and no contact, so it is not limited.
 
 Every fault stops the robot where it stands (the command is held). The loop needs nothing but
 each cycle's datagram, so it runs where the datagrams are answered (the RSI loop): a force
@@ -31,8 +41,9 @@ Robot side: no import of the physics (a test checks it).
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Callable, List, Optional, Protocol, Sequence, Tuple
+from typing import TYPE_CHECKING, Callable, Deque, List, Optional, Protocol, Sequence, Tuple
 
 import numpy as np
 
@@ -80,18 +91,44 @@ class GuardLimits:
     contact_n: float = 4.0  # the pressing force rising this far above its least: contact
     force_n: float = 30.0  # the set force
     window_n: float = 6.0  # held within force_n ± window_n
-    max_force_n: float = 80.0  # beyond it: OVER_FORCE (the frame takes 100 N at most)
+    max_force_n: float = 80.0  # pressing on beyond it: OVER_FORCE (the frame takes 100 N)
+    max_lateral_n: float = 60.0  # sideways beyond it (an edge's friction): OVER_FORCE
     over_cycles: int = 5  # for this many cycles in a row (20 ms: not the seating's knock)
+    # The force loop (an admittance, as KUKA.ForceTorqueControl's and ros2_control's): each
+    # cycle the TCP moves by loop_gain of the force error over the contact's stiffness, so
+    # the loop closes that share of the error a cycle (stable with a cycle or two of latency
+    # below ~0.5). Stiffness-aware: the stiffness is measured as it goes (the pressing
+    # force's change over the travel's, the last estimate_cycles), at least
+    # contact_stiffness_n_per_m, and the speed is limited so that what the latency lets
+    # through (response_s at that stiffness) stays within overshoot_n: a board at an edge
+    # or pulled on by the magnets (~3e6 N/m or less in the physics) goes at press_speed_m_s,
+    # one meeting its last patches (~2.5e7 N/m) at ~0.07 mm/s, so it meets them without
+    # the snap. The sideways yield and the turn slow by the same share.
+    contact_stiffness_n_per_m: float = 3e6
+    loop_gain: float = 0.15
+    relief_gain: float = 0.5  # backing off an excess (a knock) takes half of it a cycle
+    press_speed_m_s: float = 0.001
+    overshoot_n: float = 20.0
+    response_s: float = 0.012  # the sensor's cycle, the filter's and the command's
+    estimate_cycles: int = 4
+    stiffness_decay: float = 0.99  # a cycle: a stiff contact met is remembered ~0.4 s
+    # Sideways the TCP yields to the force (set 0 N: an edge's friction or a neighbour's
+    # edge pushes it aside instead of building up), at most lateral_speed_m_s and
+    # max_lateral_m from the plan's line in all.
+    lateral_stiffness_n_per_m: float = 5e7
+    lateral_speed_m_s: float = 0.0005
+    max_lateral_m: float = 0.002
+    # The in-plane torques are zeroed the same way about the TCP: loop_gain of the torque
+    # over the rotational stiffness a cycle, at most turn_speed_rad_s (the board's far edge
+    # then closes at ~1 mm/s) and max_rotation_rad in all.
+    rotational_stiffness_nm_per_rad: float = 1e5
+    turn_speed_rad_s: float = 0.002
+    overshoot_nm: float = 5.0  # the turn's speed limit as the force's (overshoot_n)
     max_rotation_rad: float = 0.017  # orientation corrections within ±1°
     torque_window_nm: float = 0.6  # in-plane torques within ± this count as zeroed
-    # The force loop's gain suits a stiff frame (a contact of ~3e6 N/m: 1 um is 3 N): a
-    # normal step per cycle per N of force error, at most press_step_m a cycle.
-    force_gain_m_per_n: float = 1e-8
-    press_step_m: float = 1e-6
-    torque_gain_rad_per_nm: float = 3e-6  # rotation per cycle per N m of in-plane torque
-    filter_cycles: float = 3.0  # the wrench is low-passed over about this many cycles
+    filter_cycles: float = 1.5  # the wrench is low-passed over about this many cycles
     hold_cycles: int = 50  # cycles within both windows before the release (0.2 s)
-    settle_s: float = 8.0  # from contact to seated at most
+    settle_s: float = 10.0  # from contact to seated at most
     tare_cycles: int = 25  # free-air readings checked before moving (0.1 s)
     tare_limit_n: float = 25.0  # a free-air force beyond it: SENSOR_BIAS
     retract_speed_m_s: float = 0.02  # back to the place's start after the release
@@ -108,6 +145,23 @@ class GuardLimits:
         if not self.force_n + self.window_n < self.max_force_n <= 100.0:
             problems.append(f"max_force_n = {self.max_force_n} (above force_n + window_n, "
                             "at most 100 N)")
+        if not 0.0 < self.press_speed_m_s <= self.speed_m_s or \
+                not 0.0 < self.seat_speed_m_s <= self.speed_m_s:
+            problems.append(f"press_speed_m_s = {self.press_speed_m_s}, seat_speed_m_s = "
+                            f"{self.seat_speed_m_s} (0 < speed <= speed_m_s)")
+        if not 0.0 < self.loop_gain <= self.relief_gain <= 0.5:
+            problems.append(f"loop_gain = {self.loop_gain}, relief_gain = {self.relief_gain} "
+                            "(0 < loop_gain <= relief_gain <= 0.5: stable with a cycle's "
+                            "latency)")
+        if not 0.0 < self.max_lateral_n <= 100.0 or not 0.0 <= self.max_lateral_m <= 0.005:
+            problems.append(f"max_lateral_n = {self.max_lateral_n} (0 to 100 N), max_lateral_m"
+                            f" = {self.max_lateral_m} (0 to 5 mm)")
+        if min(self.contact_stiffness_n_per_m, self.lateral_stiffness_n_per_m,
+               self.rotational_stiffness_nm_per_rad, self.overshoot_n, self.overshoot_nm,
+               self.response_s, self.estimate_cycles) <= 0 or \
+                not 0.0 < self.stiffness_decay <= 1.0:
+            problems.append("the stiffnesses, overshoots, response_s and estimate_cycles must "
+                            "be positive, stiffness_decay within (0, 1]")
         if not 0.0 <= self.max_rotation_rad <= 0.05:
             problems.append(f"max_rotation_rad = {self.max_rotation_rad} (0 to 0.05)")
         if self.sigma_m <= 0 or self.sigmas < 3.0 or self.max_standoff_m <= 0:
@@ -165,6 +219,7 @@ class GuardedPlace:
         self.q = self.q_start.copy()
         self.travel = 0.0
         self.rotation = np.zeros(3)  # rotation vector about the TCP (world)
+        self.lateral = np.zeros(3)  # the TCP's yield in the face's plane (world)
         self.press = 0.0
         self.peak = 0.0
         self.cycles = 0
@@ -173,6 +228,11 @@ class GuardedPlace:
         self._filtered = np.zeros(6)
         self._rotation_now = self.start[:3, :3]
         self._over = 0  # cycles in a row above max_force_n
+        self._slow = 1.0  # the speed limits' share the contact's stiffness allows now
+        self._k = self.limits.contact_stiffness_n_per_m  # the contact's, as measured
+        self._k_turn = self.limits.rotational_stiffness_nm_per_rad
+        self._turns: Deque[Tuple[np.ndarray, np.ndarray]] = deque()  # (rotation, torque)
+        self._history: Deque[Tuple[float, float]] = deque()  # (travel, press) of late
         self._mean = 0.0  # the pressing force averaged over about hold_cycles
         self._least = 0.0  # the least pressing force of the approach (the magnets pull: < 0)
         self._contact_cycle: Optional[int] = None
@@ -217,15 +277,20 @@ class GuardedPlace:
         force, torque = rotation @ measured[:3], rotation @ measured[3:]
         self.press = float(-force @ self.direction)  # the face pushes back against the normal
         self.peak = max(self.peak, self.press)
-        lateral = float(np.linalg.norm(force + self.press * self.direction))
-        over = max(self.press, lateral) > self.limits.max_force_n  # the magnets' pull: no harm
-        self._over = self._over + 1 if over else 0
+        sideways = force + self.press * self.direction  # in the face's plane
+        lateral = float(np.linalg.norm(sideways))
+        # the magnets' pull (a negative press) is no harm and is not limited
+        if self.press > self.limits.max_force_n or lateral > self.limits.max_lateral_n:
+            self._over += 1
+        else:
+            self._over = 0
         if self._over >= self.limits.over_cycles:
-            what = "pressing on" if self.press >= lateral else "sideways"
+            what, limit = ("pressing on", self.limits.max_force_n) \
+                if self.press > self.limits.max_force_n else \
+                ("sideways", self.limits.max_lateral_n)
             return self._fail(OVER_FORCE, f"{max(self.press, lateral):.0f} N {what} the "
-                              f"tool, above the limit of {self.limits.max_force_n:.0f} N: "
-                              "stopped")
-        step = self.limits.speed_m_s * self.cycle_s
+                              f"tool, above the limit of {limit:.0f} N: stopped")
+        self._comply(sideways, torque)
         if self.state == APPROACHING:
             # Contact: the pressing force rises above the least it was (the magnets' pull
             # only grows on the way in; a contact reverses it).
@@ -234,22 +299,22 @@ class GuardedPlace:
                 self.state, self._contact_cycle = PRESSING, self.cycles
                 self._mean = self.press
             else:
-                near = -self.press >= self.limits.near_n
-                return self._advance(self.limits.seat_speed_m_s * self.cycle_s if near
-                                     else step)
-        # pressing: hold the force along the normal, turn the in-plane torques to zero; seated
-        # on the force averaged over about hold_cycles (a board on magnets chatters on them)
+                speed = self.limits.seat_speed_m_s \
+                    if -self.press >= self.limits.near_n else self.limits.speed_m_s
+                return self._advance(speed * self.cycle_s)
+        # pressing: the admittance's normal step toward the set force; seated on the force
+        # averaged over about hold_cycles (a board on magnets chatters on them) with the
+        # in-plane torques zeroed
         self._mean += (self.press - self._mean) / self.limits.hold_cycles
         error = self.limits.force_n - self.press
-        advance = float(np.clip(self.limits.force_gain_m_per_n * error,
-                                -self.limits.press_step_m, self.limits.press_step_m))
+        stiffness = self._stiffness()
+        limit = self.limits.press_speed_m_s * self.cycle_s * self._slow
+        if error < -self.limits.window_n:  # pressed beyond the window: relieve it quickly
+            gain, limit = self.limits.relief_gain, self.limits.press_speed_m_s * self.cycle_s
+        else:
+            gain = self.limits.loop_gain
+        advance = float(np.clip(gain * error / stiffness, -limit, limit))
         in_plane = torque - (torque @ self.direction) * self.direction
-        turn = self.limits.torque_gain_rad_per_nm * in_plane
-        rotation_vector = self.rotation + turn
-        norm = float(np.linalg.norm(rotation_vector))
-        if norm > self.limits.max_rotation_rad:  # within the correction limit
-            rotation_vector *= self.limits.max_rotation_rad / norm
-        self.rotation = rotation_vector
         within = abs(self.limits.force_n - self._mean) <= self.limits.window_n and \
             float(np.linalg.norm(in_plane)) <= self.limits.torque_window_nm
         self._held = self._held + 1 if within else 0
@@ -262,6 +327,52 @@ class GuardedPlace:
                               f"of the contact: {self._mean:.1f} N (set {self.limits.force_n:.0f}"
                               f" N), in-plane torque {np.linalg.norm(in_plane):.2f} N m")
         return self._advance(advance)
+
+    def _stiffness(self) -> float:
+        """The contact's stiffness along the normal (N/m): the pressing force's change over
+        the travel's across the last estimate_cycles, kept (decaying by stiffness_decay a
+        cycle) when it was higher or the travel too short to tell, at least
+        contact_stiffness_n_per_m; and the share of the speed limits it allows (``_slow``)."""
+        self._history.append((self.travel, self.press))
+        floor = self.limits.contact_stiffness_n_per_m
+        measured = floor
+        if len(self._history) > self.limits.estimate_cycles:
+            travel, press = self._history.popleft()
+            if abs(self.travel - travel) > 1e-7:
+                measured = (self.press - press) / (self.travel - travel)
+        self._k = max(floor, measured, self._k * self.limits.stiffness_decay)
+        allowed = self.limits.overshoot_n / (self._k * self.limits.response_s)
+        self._slow = min(1.0, allowed / self.limits.press_speed_m_s)
+        return self._k
+
+    def _rotational_stiffness(self, in_plane: np.ndarray) -> float:
+        """The contact's stiffness against the turn (N m/rad), measured as
+        :meth:`_stiffness` is: the in-plane torque's fall over the turn's angle."""
+        self._turns.append((self.rotation.copy(), in_plane))
+        measured = floor = self.limits.rotational_stiffness_nm_per_rad
+        if len(self._turns) > self.limits.estimate_cycles:
+            rotation, torque = self._turns.popleft()
+            turned = self.rotation - rotation
+            angle = float(turned @ turned)
+            if angle > 1e-16:
+                measured = -float((in_plane - torque) @ turned) / angle
+        self._k_turn = max(floor, measured, self._k_turn * self.limits.stiffness_decay)
+        return self._k_turn
+
+    def _comply(self, sideways: np.ndarray, torque: np.ndarray) -> None:
+        """The admittance's other axes, set to zero: the TCP yields to the force in the
+        face's plane and to the torques about the in-plane axes (the panel turns flat onto
+        the frame), each a loop_gain share a cycle, within its speed and its limit."""
+        gain, cycle = self.limits.loop_gain, self.cycle_s
+        step = _clip_norm(gain * sideways / self.limits.lateral_stiffness_n_per_m,
+                          self.limits.lateral_speed_m_s * cycle * self._slow)
+        self.lateral = _clip_norm(self.lateral + step, self.limits.max_lateral_m)
+        in_plane = torque - (torque @ self.direction) * self.direction
+        stiffness = self._rotational_stiffness(in_plane)
+        allowed = self.limits.overshoot_nm / (stiffness * self.limits.response_s)
+        turn = _clip_norm(gain * in_plane / stiffness,
+                          min(self.limits.turn_speed_rad_s, allowed) * cycle)
+        self.rotation = _clip_norm(self.rotation + turn, self.limits.max_rotation_rad)
 
     def _taring(self, raw: np.ndarray) -> np.ndarray:
         self._tare.append(raw)
@@ -295,7 +406,7 @@ class GuardedPlace:
         TCP by the orientation correction."""
         pose = self.start.copy()
         pose[:3, :3] = _rotation(self.rotation) @ self.start[:3, :3]
-        pose[:3, 3] = self.start[:3, 3] + self.travel * self.direction
+        pose[:3, 3] = self.start[:3, 3] + self.travel * self.direction + self.lateral
         return pose
 
     def _solve(self, target: np.ndarray) -> np.ndarray:
@@ -322,6 +433,11 @@ class GuardedPlace:
         cycles = max(2, int(math.ceil(travel / self.limits.retract_speed_m_s / self.cycle_s)))
         s = 0.5 - 0.5 * np.cos(np.linspace(0.0, math.pi, cycles + 1))  # from rest to rest
         return q_now + s[:, None] * (self.q_start - q_now), cycles * self.cycle_s
+
+
+def _clip_norm(vector: np.ndarray, limit: float) -> np.ndarray:
+    norm = float(np.linalg.norm(vector))
+    return vector * (limit / norm) if norm > limit else vector
 
 
 def _rotation(vector: np.ndarray) -> np.ndarray:
