@@ -4,6 +4,7 @@ sensor read from the <Rob> datagram, the negative controls stopping before any p
 import mujoco
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 from hrcc.frames import translation_matrix
 from hrcc_server.drivers.guarded import SENSOR_BIAS, SENSOR_DEAD, GuardedPlace, GuardLimits
 from hrcc_server.planning.kinematics import InverseKinematics
@@ -62,3 +63,29 @@ def test_a_biased_or_zeroed_sensor_is_a_named_fault_and_presses_nothing(robot, s
     assert result.travel_m == 0.0 and max(physics.peak_force.values(), default=0.0) < 160.0
     datagram = driver.datagram().decode()
     assert "<FT Fx=" in datagram  # what the guard read
+
+
+def test_the_guard_seats_a_turned_panel_on_a_frame_5_mm_beyond_its_belief(robot):
+    """The panel 12 mm before where the guard believes the face, the frame 5 mm further and
+    the panel turned 3 mrad about its long in-plane axis: it pivots on an edge, turns flat
+    and is seated at 30 N without being knocked on (the weld's push never passes 50 N), and
+    its magnets hold it after 10 s."""
+    site = make_site("drywall", SEED)
+    drawn = ErrorModel.none().draw(SEED)
+    physics = drywall_physics(site, robot, drawn)
+    turn = np.eye(4)
+    turn[:3, :3] = Rotation.from_rotvec([0.003, 0.0, 0.0]).as_matrix()
+    start = site.truth_frame("panel-1") @ turn @ translation_matrix([0.0, 0.0, 0.017])
+    ik = InverseKinematics(robot).solve(start @ FLIP, robot.home(2.25))
+    assert ik.ok
+    driver = PhysicsRobot(ik.q, physics, drawn)
+    physics._put_block(TOP, start)
+    mujoco.mj_forward(physics.model, physics.data)
+    assert physics.close(), physics.failure
+    guard = GuardedPlace(robot, ik.q, -start[:3, 2], 0.012, GuardLimits())
+    result = driver.guarded_place(guard, "approved")
+    assert result.seated, result
+    assert abs(result.force_n - 30.0) <= 6.0 and result.rotation_rad >= 0.002, result
+    assert physics.failure is None and max(physics.peak_force.values()) < 50.0
+    physics.open("panel-1")
+    assert physics.hold_test()["panel-1"] is None

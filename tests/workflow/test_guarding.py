@@ -1,5 +1,5 @@
-"""Which sensing presses the item on: only ``guarded`` (the guarded place seats no panel yet,
-so ``closed``, the default, looks but does not press)."""
+"""Which sensing presses the item on: ``closed`` (the default) and its alias ``guarded``; only
+``open`` neither looks nor presses."""
 
 from types import SimpleNamespace
 
@@ -16,16 +16,16 @@ class ForceDriver:
 
 
 @pytest.mark.parametrize("sensing, looks, presses", [
-    (Sensing.OPEN, False, False), (Sensing.CLOSED, True, False),
+    (Sensing.OPEN, False, False), (Sensing.CLOSED, True, True),
     (Sensing.GUARDED, True, True)])
-def test_only_guarded_sensing_presses_and_only_open_does_not_look(sensing, looks, presses):
+def test_closed_sensing_presses_and_only_open_neither_looks_nor_presses(sensing, looks, presses):
     assert (sensing.looks, sensing.presses) == (looks, presses)
     workflow = SimpleNamespace(settings=WorkflowSettings(sensing=sensing), driver=ForceDriver(),
                                planner=None, twin=None, publish=print)
     assert (Guarding.of(workflow) is not None) == presses
 
 
-def test_guarded_sensing_with_a_driver_without_force_places_open():
-    workflow = SimpleNamespace(settings=WorkflowSettings(sensing=Sensing.GUARDED),
+def test_closed_sensing_with_a_driver_without_force_places_open():
+    workflow = SimpleNamespace(settings=WorkflowSettings(sensing=Sensing.CLOSED),
                                driver=object(), planner=None, twin=None, publish=print)
     assert Guarding.of(workflow) is None

@@ -57,9 +57,10 @@ def register(subparsers) -> None:
     parser.add_argument("--sensing", choices=("open", "closed", "guarded", "both"),
                         default="closed",
                         help="the place: open (the plan run blind after the grasp), closed "
-                        "(the held item measured before the place), guarded (closed, and a "
-                        "panel pressed on by force: experimental, seats no panel yet), or both "
-                        "(open and closed side by side on the same seeds); default closed")
+                        "(the held item measured before the place, a panel pressed on by "
+                        "force before its release: the guarded place), guarded (the same as "
+                        "closed), or both (open and closed side by side on the same seeds); "
+                        "default closed")
     parser.add_argument("--error-scale", type=_scale, default=1.0, metavar="K",
                         help="multiply every error source of the model by K (e.g. 2); "
                         "default 1")

@@ -31,6 +31,7 @@ from ..sim.errors import DrawnErrors, ErrorModel
 from ..sim.kinematic import KinematicRobot
 from ..sim.physics import DROPPED, OTHER, tilt_deg
 from ..sim.physics_cell import PhysicsGripper, PhysicsRobot, physics_site
+from ..sim.physics_ft import SensorErrors
 from ..sim.site import SimulatedSite, block_site
 from ..twin import Twin
 from ..workflow.cell import CellPlanner
@@ -383,10 +384,12 @@ def _panel_outcomes(result: DrywallResult, physics, driver: PhysicsRobot,
 
 def run_drywall_trial(robot: RobotModel, seed: int, errors: ErrorModel,
                       perception: str = "truth",
-                      sensing: Sensing = Sensing.CLOSED) -> DrywallResult:
+                      sensing: Sensing = Sensing.CLOSED,
+                      sensor: SensorErrors = SensorErrors()) -> DrywallResult:
     """Table 5: one drywall task in the MuJoCo drywall site (``sim.physics_drywall``): the
     panels picked by their handles, carried and let go on the frame, held there by the
-    magnets or not. The task ends at its first failure, as the block trials do."""
+    magnets or not. The task ends at its first failure, as the block trials do. ``sensor``:
+    what the F/T sensor gets wrong (the negative controls bias or zero it)."""
     from ..sim.physics_drywall import drywall_physics
     from ..sim.site import make_site
 
@@ -395,7 +398,7 @@ def run_drywall_trial(robot: RobotModel, seed: int, errors: ErrorModel,
     drawn = errors.draw(seed)
     site.tag_errors = {i: drawn.tag_error(i) for i, _, _ in site.marker_poses()}
     physics = drywall_physics(site, robot, drawn)
-    driver = PhysicsRobot(robot.home(HOME_RAIL), physics, drawn)
+    driver = PhysicsRobot(robot.home(HOME_RAIL), physics, drawn, sensor)
     twin = Twin()
     twin.load(site.design)
     planner = CellPlanner(robot, PickPlaceOptions(timing=TimingOptions(tcp_speed_cap=TCP_SPEED)))

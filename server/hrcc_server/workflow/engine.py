@@ -57,8 +57,9 @@ SITE_SNAPSHOT = "sim_site"
 class Sensing(str, Enum):
     """How the place is done: ``open`` runs the approved plan as planned (the robot's own
     kinematics is the only measure after the grasp); ``closed`` measures the held item and
-    its neighbour before the place; ``guarded`` also presses a panel on by force before the
-    release, experimental: it does not seat panels yet (docs/experiments.md)."""
+    its neighbour before the place and presses a panel on by force before the release (the
+    guarded place, ``workflow.guarding``; docs/experiments.md); ``guarded`` is the same as
+    ``closed`` (kept for the commands that named it)."""
 
     OPEN = "open"
     CLOSED = "closed"
@@ -72,7 +73,7 @@ class Sensing(str, Enum):
     @property
     def presses(self) -> bool:
         """The place ends short and presses the item on by force (``workflow.guarding``)."""
-        return self is Sensing.GUARDED
+        return self is not Sensing.OPEN
 
 
 @dataclass

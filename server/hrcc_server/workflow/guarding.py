@@ -1,4 +1,4 @@
-"""The workflow's guarded place (``Sensing.GUARDED``): the plan's place stops short of the
+"""The workflow's guarded place (``Sensing.CLOSED``): the plan's place stops short of the
 believed face and the driver presses the item on by force before the release
 (``drivers.guarded``; docs/experiments.md). The engine's two hooks call :class:`Guarding`:
 :meth:`Guarding.standoff` when it plans, :meth:`Guarding.place` and :meth:`Guarding.retract`
@@ -45,8 +45,8 @@ class Guarding:
         if not workflow.settings.sensing.presses:
             return None
         if not hasattr(workflow.driver, "guarded_place"):
-            LOG.info("sensing guarded, but the driver has no force/torque path: the place is "
-                     "open (as planned)")
+            LOG.info("closed-loop sensing, but the driver has no force/torque path: the place "
+                     "is open (as planned)")
             return None
         return cls(workflow.driver, workflow.planner, workflow.twin, workflow.settings.guard,
                    workflow.publish)
