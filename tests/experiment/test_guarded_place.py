@@ -4,7 +4,6 @@ sensor read from the <Rob> datagram, the negative controls stopping before any p
 import mujoco
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
 from hrcc.frames import translation_matrix
 from hrcc_server.drivers.guarded import SENSOR_BIAS, SENSOR_DEAD, GuardedPlace, GuardLimits
 from hrcc_server.planning.kinematics import InverseKinematics
@@ -14,6 +13,7 @@ from hrcc_server.sim.physics_cell import PhysicsRobot
 from hrcc_server.sim.physics_drywall import drywall_physics, magnet_pull
 from hrcc_server.sim.physics_ft import SensorErrors
 from hrcc_server.sim.site import make_site
+from scipy.spatial.transform import Rotation
 
 SEED, TOP = 2, 3  # the top panel of the large stack
 FLIP = np.diag([1.0, -1.0, -1.0, 1.0])  # the TCP's axes on a panel's grip frame
