@@ -111,6 +111,8 @@ class GuardLimits:
     overshoot_n: float = 20.0
     response_s: float = 0.012  # the sensor's cycle, the filter's and the command's
     estimate_cycles: int = 4
+    estimate_m: float = 1e-6  # the least travel (turn) across them that measures a stiffness
+    estimate_rad: float = 1e-6
     stiffness_decay: float = 0.99  # a cycle: a stiff contact met is remembered ~0.4 s
     # Sideways the TCP yields to the force (set 0 N: an edge's friction or a neighbour's
     # edge pushes it aside instead of building up), at most lateral_speed_m_s and
@@ -338,7 +340,9 @@ class GuardedPlace:
         measured = floor
         if len(self._history) > self.limits.estimate_cycles:
             travel, press = self._history.popleft()
-            if abs(self.travel - travel) > 1e-7:
+            # over a micrometre at least: the noise over less would read as a stiff face and
+            # slow the loop further (a deadlock); below it the last estimate decays
+            if abs(self.travel - travel) >= self.limits.estimate_m:
                 measured = (self.press - press) / (self.travel - travel)
         self._k = max(floor, measured, self._k * self.limits.stiffness_decay)
         allowed = self.limits.overshoot_n / (self._k * self.limits.response_s)
@@ -354,7 +358,7 @@ class GuardedPlace:
             rotation, torque = self._turns.popleft()
             turned = self.rotation - rotation
             angle = float(turned @ turned)
-            if angle > 1e-16:
+            if angle >= self.limits.estimate_rad ** 2:
                 measured = -float((in_plane - torque) @ turned) / angle
         self._k_turn = max(floor, measured, self._k_turn * self.limits.stiffness_decay)
         return self._k_turn
@@ -385,9 +389,10 @@ class GuardedPlace:
                               f"unchanged for {len(readings)} cycles: a dead or zeroed channel")
         force = float(np.linalg.norm(mean[:3]))
         if force > self.limits.tare_limit_n:
-            return self._fail(SENSOR_BIAS, f"the F/T sensor reads {force:.1f} N in free air "
-                              f"(limit {self.limits.tare_limit_n:.0f} N): biased or its load "
-                              "data wrong")
+            return self._fail(SENSOR_BIAS, f"the F/T sensor reads {force:.1f} N standing "
+                              f"before the approach (limit {self.limits.tare_limit_n:.0f} N): "
+                              "biased, its load data wrong, or the item already touches "
+                              "something (a neighbour's edge)")
         self._offset = mean  # what is left of the load's weight and the drift: tared
         self.state = APPROACHING
         return self.q
