@@ -1,5 +1,5 @@
-"""Which sensing presses the item on: only ``guarded`` (the guarded place seats no panel yet,
-so ``closed``, the default, looks but does not press)."""
+"""Which sensing presses the item on: ``closed`` (the default) and its alias ``guarded``; only
+``open`` neither looks nor presses."""
 
 from types import SimpleNamespace
 
@@ -16,16 +16,36 @@ class ForceDriver:
 
 
 @pytest.mark.parametrize("sensing, looks, presses", [
-    (Sensing.OPEN, False, False), (Sensing.CLOSED, True, False),
+    (Sensing.OPEN, False, False), (Sensing.CLOSED, True, True),
     (Sensing.GUARDED, True, True)])
-def test_only_guarded_sensing_presses_and_only_open_does_not_look(sensing, looks, presses):
+def test_closed_sensing_presses_and_only_open_neither_looks_nor_presses(sensing, looks, presses):
     assert (sensing.looks, sensing.presses) == (looks, presses)
     workflow = SimpleNamespace(settings=WorkflowSettings(sensing=sensing), driver=ForceDriver(),
                                planner=None, twin=None, publish=print)
     assert (Guarding.of(workflow) is not None) == presses
 
 
-def test_guarded_sensing_with_a_driver_without_force_places_open():
-    workflow = SimpleNamespace(settings=WorkflowSettings(sensing=Sensing.GUARDED),
+def test_closed_sensing_with_a_driver_without_force_places_open():
+    workflow = SimpleNamespace(settings=WorkflowSettings(sensing=Sensing.CLOSED),
                                driver=object(), planner=None, twin=None, publish=print)
     assert Guarding.of(workflow) is None
+
+
+@pytest.mark.parametrize("config, wired, presses", [
+    ({"controller": "sim"}, False, False),  # the kinematic demo's simulated KRC: no sensor
+    ({"controller": "sim"}, True, True),  # the served physics' sensor wired in
+    ({"controller": "rsi", "listen": "127.0.0.1:0", "controller_address": "127.0.0.1"},
+     False, False),  # a real KRC not said to send <FT>
+    ({"controller": "rsi", "listen": "127.0.0.1:0", "controller_address": "127.0.0.1",
+      "force_torque": True}, False, True)])
+def test_only_a_controller_that_sends_a_wrench_gets_the_guarded_place(config, wired, presses):
+    """A served cell whose controller sends no <FT> places panels as planned rather than
+    starting a guard that could only end ``guard_no_sensor`` (``make demo``'s kinematic cell)."""
+    from hrcc_server.drivers.node import DriverNode
+    from hrcc_server.drivers.sim import SensorWire
+
+    node = DriverNode(config, sensor_wire=SensorWire() if wired else None)
+    assert node.has_force_torque == presses
+    workflow = SimpleNamespace(settings=WorkflowSettings(sensing=Sensing.CLOSED), driver=node,
+                               planner=None, twin=None, publish=print)
+    assert (Guarding.of(workflow) is not None) == presses

@@ -154,6 +154,9 @@ class DriverNodeConfig(ConfigModel):
     realtime_priority: Annotated[int, Field(ge=0, le=99)] = 80
     cpu: Annotated[int, Field(ge=-1, le=4095)] = -1  # pin the RSI thread here; -1: the OS picks
     isolate: bool = True  # run the RSI loop in its own process (no GIL shared with the server)
+    # with "rsi": the KRC's RSI context sends a flange F/T sensor's values in <FT>
+    # (docs/kuka-rsi.md); only then are panels pressed on by the guarded place
+    force_torque: bool = False
     axes: AxisOverrides = []  # type: ignore[valid-type]  # per-axis changes to the defaults
     ads: AdsConfig = Field(default_factory=AdsConfig)  # [driver.ads]
 
@@ -387,6 +390,15 @@ class DriverNode:
 
     def execute(self, joint_trajectory_msg: dict, approval: str) -> ExecutionResult:
         return self.driver.execute(joint_trajectory_msg, approval)
+
+    @property
+    def has_force_torque(self) -> bool:
+        """The controller sends an F/T sensor's values in its datagrams: a simulated one with
+        the served physics' sensor wired in, a real KRC when ``force_torque`` says so. Without
+        one the closed loop places as planned (``workflow.guarding``) rather than fault."""
+        if self.config.controller == "sim":
+            return self.sensor_wire is not None
+        return self.config.controller == "rsi" and self.config.force_torque
 
     def guarded_place(self, guard: GuardedPlace, approval: str,
                       on_cycle: Optional[Callable[[GuardView, Any], None]] = None
