@@ -380,6 +380,243 @@ def _docs_shot(page, bus, names: list[str], samples: list, attached: list, rate:
     return path
 
 
+# -- 5. the preview's latency, hop by hop ------------------------------------------------------
+
+CARRIAGE = "/ghost/visual/rail_base/carriage"  # the ghost's rail carriage: moved by joint e1
+# In the page: when a batch naming the carriage's position arrives from viser's websocket
+# worker, and the carriage's x at each three.js render (scene.onBeforeRender/onAfterRender),
+# and every animation frame (the poll the first figures used). Date.now(): the one clock the
+# page shares with time.time() here.
+PAGE_PROBE = """
+(() => {
+  const CARRIAGE = '%s';
+  const probe = window.__probe = {batches: [], applied: [], drawn: [], renders: [], polls: []};
+  const RealWorker = window.Worker;
+  window.Worker = function (...args) {
+    const worker = new RealWorker(...args);
+    worker.addEventListener('message', (event) => {
+      const data = event.data;
+      if (!data || data.type !== 'message_batch') return;
+      const t = Date.now();
+      for (const m of data.messages)
+        if (m.type === 'SetPositionMessage' && m.name === CARRIAGE)
+          probe.batches.push([t, m.position[0]]);
+    });
+    return worker;
+  };
+  window.Worker.prototype = RealWorker.prototype;
+  let hooked = null, before = 0, lastPoll = null;
+  const carriage = () => {
+    const refs = window.__viserMutable && window.__viserMutable.nodeRefFromName;
+    const o = refs && refs[CARRIAGE];
+    return o ? o.position.x : null;
+  };
+  const tick = () => {
+    const scene = window.__viserMutable && window.__viserMutable.scene;
+    if (scene && scene !== hooked) {
+      hooked = scene;
+      scene.onBeforeRender = () => {
+        before = performance.now();
+        const x = carriage();
+        if (x !== null) probe.applied.push([Date.now(), x]);
+      };
+      scene.onAfterRender = () => {
+        const x = carriage();
+        probe.renders.push(performance.now() - before);
+        if (x !== null) probe.drawn.push([Date.now(), x]);
+      };
+    }
+    const x = carriage();
+    if (x !== null && x !== lastPoll) probe.polls.push([Date.now(), x]);
+    lastPoll = x;
+    requestAnimationFrame(tick);
+  };
+  requestAnimationFrame(tick);
+})();
+""" % CARRIAGE
+
+HOPS = ("GUI feed received", "GUI scene update handed to viser", "viser websocket send",
+        "page received the batch", "three.js pose applied (frame start)",
+        "three.js frame drawn", "rAF poll saw it (the first figures' probe)")
+
+
+def _sent_carriage(payload: bytes) -> float | None:
+    """The carriage's x in one of viser's websocket frames (zstd msgpack), if it has one."""
+    import msgspec
+    import zstandard
+
+    try:
+        size = int.from_bytes(payload[:8], "little")
+        compressed = int.from_bytes(payload[8:16], "little")
+        inner = zstandard.ZstdDecompressor().decompress(payload[16:16 + compressed],
+                                                        max_output_size=size)
+        messages = msgspec.msgpack.decode(inner)["messages"]
+    except Exception:  # the bridge's own frames, or not a scene message
+        return None
+    found = None
+    for message in messages:
+        if message.get("type") == "SetPositionMessage" and message.get("name") == CARRIAGE:
+            found = message["position"]
+    if isinstance(found, dict):  # a binary placeholder: the array follows the msgpack
+        return None
+    return float(found[0]) if found is not None else None
+
+
+def _step_times(records: list[tuple[float, float]], sent: list[float]) -> list[float | None]:
+    """For each step sent at ``sent[k]`` (ms), when this hop first showed a new value after
+    it (ms after the publish), or None: a hop's records are (ms, value) in time order."""
+    out: list[float | None] = []
+    records = sorted(records)
+    for k, t in enumerate(sent):
+        earlier = [v for s, v in records if s < t]
+        old = earlier[-1] if earlier else None
+        end = sent[k + 1] if k + 1 < len(sent) else float("inf")
+        new = next((s for s, v in records if t <= s < end and old is not None
+                    and abs(v - old) > 1e-6), None)
+        out.append(None if new is None else new - t)
+    return out
+
+
+def preview_latency(steps: int, frames: bool = True,
+                    batched: bool = True) -> dict[str, list[float | None]]:
+    """``/hrcc/preview/joint_states`` publish -> ghost pose in a Chromium page, by hop.
+
+    The GUI is a real client of a bare rosbridge server that says "previewing" (no plan,
+    no task: only the preview path is under test); the pose steps every 0.4 s inside a 25 Hz
+    stream. ``frames=False``: Chromium as the tests launched it before (its GPU compositor
+    stops giving the page animation frames); ``batched=False``: the GUI as before
+    (each pose left to viser's 16 ms window, not one atomic message flushed at once)."""
+    import websockets.asyncio.server as ws_server
+    from hrcc import wire
+    from hrcc_server.app import BackgroundServer, ServerApp
+    from hrcc_server.bridge import BridgeConfig
+    from hrcc_server.description import robot_description
+    from hrcc_server.gui.app import GuiApp
+    from hrcc_server.gui.options import GuiSettings
+    from playwright.sync_api import sync_playwright
+
+    app = ServerApp(BridgeConfig(port=0))
+    background = BackgroundServer(app)
+    background.start()
+    bus = app.bus
+    for topic, kind, latch in ((wire.ROBOT_DESCRIPTION_TOPIC, wire.STRING_TYPE, True),
+                               (wire.STATUS_TOPIC, wire.STATUS_TYPE, True),
+                               (wire.PROMPT_TOPIC, wire.PROMPT_TYPE, True),
+                               (wire.PREVIEW_TOPIC, wire.JOINT_STATE_TYPE, False)):
+        bus.advertise(topic, kind, latch=latch)
+    bus.publish(wire.ROBOT_DESCRIPTION_TOPIC, {"data": robot_description()})
+    bus.publish(wire.STATUS_TOPIC, {"state": wire.State.PREVIEWING,
+                                    "message": "preview of the planned motion"})
+    bus.publish(wire.PROMPT_TOPIC, {"open": False})
+    gui = GuiApp(GuiSettings(url=app.url, port=0))
+    if not batched:  # the GUI before the fix: each pose windowed by viser, not sent at once
+        gui_start = gui.start
+
+        def start_unbatched() -> GuiApp:
+            started = gui_start()
+            started.server.atomic = contextlib.nullcontext
+            started.server.flush = lambda: None
+            return started
+
+        gui.start = start_unbatched
+    gui.start()
+    records: dict[str, list[tuple[float, float]]] = {hop: [] for hop in HOPS}
+    changed = gui.feed.on_change
+
+    def feed_changed(what: str) -> None:
+        if what == "preview":
+            with gui.feed.lock:
+                e1 = gui.feed.state.preview.get("joint_e1")
+            if e1 is not None:
+                records[HOPS[0]].append((time.time() * 1000, float(e1)))
+        changed(what)
+
+    gui.feed.on_change = feed_changed
+    sends: list[tuple[float, bytes]] = []
+    real_send = ws_server.ServerConnection.send
+
+    async def send(self, message, *args, **kwargs):  # viser's and the bridge's frames
+        if isinstance(message, (bytes, bytearray)) and len(message) < 65536:
+            sends.append((time.time() * 1000, bytes(message)))
+        return await real_send(self, message, *args, **kwargs)
+
+    names = ["joint_e1", *(f"joint_a{i}" for i in range(1, 7))]
+    q = [1.0, 0.0, -1.2, 1.2, 0.0, 0.6, 0.0]
+    rate = 25.0
+    try:
+        wait(lambda: gui.renderer.robot is not None, 60, "the robot description in the GUI")
+        show = gui.renderer.show_preview
+
+        def timed_show(joints, attached, item):
+            tcp = show(joints, attached, item)
+            if joints:
+                records[HOPS[1]].append((time.time() * 1000, float(joints["joint_e1"])))
+            return tcp
+
+        gui.renderer.show_preview = timed_show
+        with sync_playwright() as playwright:
+            args = [a for a in CHROMIUM_ARGS if frames or a != "--disable-gpu-compositing"]
+            browser = playwright.chromium.launch(executable_path=CHROMIUM, args=args)
+            page = browser.new_page(viewport={"width": 960, "height": 600})
+            page.add_init_script(PAGE_PROBE)
+            page.goto(f"http://127.0.0.1:{gui.settings.port}")
+            page.wait_for_function("() => window.__viserMutable && "
+                                   "window.__viserMutable.scene", timeout=120000)
+            # Until the page draws the ghost (its meshes loaded, its shaders compiled: seconds
+            # in software GL), then two seconds more: what is timed is the steady stream.
+            warm = time.monotonic() + 120
+            while time.monotonic() < warm:
+                bus.publish(wire.PREVIEW_TOPIC, {"name": names, "position": list(q)})
+                time.sleep(1 / rate)
+                if warm - time.monotonic() > 2 and page.evaluate("window.__probe.drawn.length"):
+                    warm = time.monotonic() + 2
+            ws_server.ServerConnection.send = send
+            sent: list[float] = []
+            for k in range(steps * 10):
+                if k % 10 == 0:
+                    q[0] = 1.0 + 0.05 * ((k // 10) % 2 + 1)
+                    sent.append(time.time() * 1000)
+                bus.publish(wire.PREVIEW_TOPIC, {"name": names, "position": list(q)})
+                time.sleep(1 / rate)
+            time.sleep(1.0)
+            ws_server.ServerConnection.send = real_send
+            probe = page.evaluate("window.__probe")
+            browser.close()
+    finally:
+        ws_server.ServerConnection.send = real_send
+        gui.stop()
+        background.stop()
+    for t, payload in sends:
+        x = _sent_carriage(payload)
+        if x is not None:
+            records[HOPS[2]].append((t, x))
+    for hop, key in zip(HOPS[3:], ("batches", "applied", "drawn", "polls")):
+        records[hop] = [(float(t), float(x)) for t, x in probe[key]]
+    out = {hop: _step_times(values, sent) for hop, values in records.items()}
+    renders = [float(r) for r in probe["renders"]]
+    out["three.js render call (ms, every frame)"] = renders
+    return out
+
+
+def latency_table(console: Console, runs: dict[str, dict[str, list]]) -> None:
+    table = Table(title="/hrcc/preview/joint_states publish -> ... (ms after the publish)")
+    table.add_column("hop")
+    for name in runs:
+        table.add_column(f"{name}: seen", justify="right")
+        table.add_column(f"{name}: p50 / p99 / max", justify="right")
+    for hop in [*HOPS, "three.js render call (ms, every frame)"]:
+        row = [hop]
+        for figures in runs.values():
+            values = figures[hop]
+            seen = [v for v in values if v is not None]
+            row.append(f"{len(seen)} of {len(values)}" if "render" not in hop
+                       else f"{len(seen)} frames")
+            row.append(f"{percentile(seen, 50):.1f} / {percentile(seen, 99):.1f} / "
+                       f"{max(seen):.1f}" if seen else "-")
+        table.add_row(*row)
+    console.print(table)
+
+
 # -- 3. CPU while the robot moves ---------------------------------------------------------------
 
 def cpu_seconds(pid: int) -> float:
@@ -468,14 +705,14 @@ def main() -> None:
     parser.add_argument("--components", type=int, default=1000)
     parser.add_argument("--cpu-seconds", type=float, default=20.0)
     parser.add_argument("--parts", default="latency,model,cpu",
-                        help="comma-separated: latency, model, cpu, preview")
+                        help="comma-separated: latency, model, cpu, preview, latency-split")
     parser.add_argument("--preview-steps", type=int, default=100,
                         help="pose steps timed in the preview part")
     parser.add_argument("--docs-shot", metavar="PNG",
                         help="the preview part also saves the page mid-carry here "
                              "(docs/gui.png)")
     args = parser.parse_args()
-    console = Console()
+    console = Console(width=190)
     parts = args.parts.split(",")
     if "latency" in parts:
         with console.status("latency: /joint_states at 62.5 Hz ..."):
@@ -512,6 +749,15 @@ def main() -> None:
             table.add_row(name, f"{value:.1f}" if isinstance(value, float) else str(value))
         console.print(table)
         console.print("aim: <= 10 % of one core")
+    if "latency-split" in parts:
+        runs = {}
+        for name, frames, batched in (("before", False, False),
+                                      ("frames unthrottled", True, False),
+                                      ("now (+ one flushed message a pose)", True, True)):
+            with console.status(f"preview latency by hop, {name} ..."):
+                runs[name] = preview_latency(args.preview_steps, frames, batched)
+        latency_table(console, runs)
+        console.print("aim: publish -> three.js frame drawn p99 <= 50 ms")
     if "preview" in parts:
         with console.status("a plan previewed in Chromium ..."):
             figures = preview_in_page(args.preview_steps, args.docs_shot)

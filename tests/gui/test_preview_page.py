@@ -26,9 +26,9 @@ from .helpers import (
     wait_until,
 )
 
-# Slower than the motion, so that two screenshots (seconds each in software WebGL on a busy
-# machine) both fall inside the preview of a ~10 s plan.
-PREVIEW_SPEED = 0.3
+# The motion's own pace: two screenshots fall inside the preview of a ~10 s plan now that the
+# page gets its frames (a capture slower than that replays the preview, below).
+PREVIEW_SPEED = 1.0
 ANSWERS = {PromptKind.APPROVE_SCAN: Choice.APPROVE, PromptKind.CONFIRM_TARGET: Choice.YES,
            PromptKind.ACCEPT_SUGGESTION: Choice.YES}
 

@@ -173,15 +173,19 @@ class SceneRenderer:
             self._ghost_root = self.scene.add_frame("/ghost", show_axes=False)
             self.ghost = MovingUrdf(self.server, self._ghost_model, root_node_name="/ghost",
                                     mesh_color_override=GHOST_COLOR)
-        self.ghost.update_cfg(q)
         self._kinematics.update_cfg(q)
         world_T_tcp = self._kinematics.get_transform(TCP_LINK, self._kinematics.base_link)
-        if attached is None or item is None:
-            self._show_held(None)
-        else:
-            tcp_T_grip = np.asarray(attached["tcp_T_grip"], float)
-            mesh, design_frame = item
-            self._show_held((mesh, world_T_tcp @ tcp_T_grip @ invert(design_frame)))
+        # One pose, one websocket message, sent now: viser otherwise holds what was queued for
+        # its 16 ms window and may split a pose's 14 joint updates (and the item) over two.
+        with self.server.atomic():
+            self.ghost.update_cfg(q)
+            if attached is None or item is None:
+                self._show_held(None)
+            else:
+                tcp_T_grip = np.asarray(attached["tcp_T_grip"], float)
+                mesh, design_frame = item
+                self._show_held((mesh, world_T_tcp @ tcp_T_grip @ invert(design_frame)))
+        self.server.flush()
         return np.asarray(world_T_tcp[:3, 3], float).copy()
 
     def _hide_ghost(self) -> None:
