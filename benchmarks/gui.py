@@ -135,10 +135,29 @@ def drawn_in_browser(page, marker: str, timeout: float = 120) -> None:
     page.evaluate("new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
 
 
-def model_drawn(n: int) -> dict[str, float]:
+# Frames a second while the page draws continuously (three.js renders counted for 3 s).
+FRAME_RATE = """
+new Promise((done) => {
+  const info = window.__viserTestpoints.rendererInfo, mutable = window.__viserMutable;
+  const first = info.render.frame, start = performance.now();
+  const tick = () => {
+    const seconds = (performance.now() - start) / 1000;
+    if (seconds >= 3) return done((info.render.frame - first) / seconds);
+    mutable.requestRender();
+    requestAnimationFrame(tick);
+  };
+  tick();
+})
+"""
+
+
+def model_drawn(n: int, before: bool = False, bare_baseline: bool = True) -> dict[str, float]:
+    """``before``: Chromium as launched before (its compositor stops the page's frames) and
+    one merged node per look (a change re-sent the whole look)."""
     import viser
     from hrcc_rhino.client import HrccClient
     from hrcc_server.app import BackgroundServer
+    from hrcc_server.gui import scene
     from hrcc_server.gui.app import GuiApp
     from hrcc_server.gui.options import GuiSettings
     from hrcc_server.robot_server import ServerOptions, build_server, load_server_config
@@ -148,22 +167,24 @@ def model_drawn(n: int) -> dict[str, float]:
     meshes = [(c.mesh.vertices.astype(np.float32), c.mesh.faces.astype(np.uint32))
               for c in model if c.mesh is not None]
     out: dict[str, float] = {}
+    args = [a for a in CHROMIUM_ARGS if not before or a != "--disable-gpu-compositing"]
+    chunk = scene.GROUP_CHUNK
     with sync_playwright() as playwright:
-        browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        # Baseline: the same meshes straight into a bare viser server.
-        with contextlib.redirect_stdout(io.StringIO()):
-            bare = viser.ViserServer("127.0.0.1", 0, verbose=False)
-        page = browser.new_page(viewport=VIEWPORT)
-        page.goto(f"http://127.0.0.1:{bare.get_port()}")
-        wait(lambda: bare.get_clients(), 30, "the bare viser page")
-        start = time.perf_counter()
-        for i, (vertices, faces) in enumerate(meshes):
-            bare.scene.add_mesh_simple(f"/m/{i}", vertices, faces, color=(200, 40, 40))
-        bare.gui.add_markdown(f"drawn {len(meshes)} bare")
-        drawn_in_browser(page, f"drawn {len(meshes)} bare")
-        out["bare viser server"] = time.perf_counter() - start
-        page.close()
-        bare.stop()
+        browser = playwright.chromium.launch(executable_path=CHROMIUM, args=args)
+        if bare_baseline:  # the same meshes straight into a bare viser server
+            with contextlib.redirect_stdout(io.StringIO()):
+                bare = viser.ViserServer("127.0.0.1", 0, verbose=False)
+            page = browser.new_page(viewport=VIEWPORT)
+            page.goto(f"http://127.0.0.1:{bare.get_port()}")
+            wait(lambda: bare.get_clients(), 240, "the bare viser page")
+            start = time.perf_counter()
+            for i, (vertices, faces) in enumerate(meshes):
+                bare.scene.add_mesh_simple(f"/m/{i}", vertices, faces, color=(200, 40, 40))
+            bare.gui.add_markdown(f"drawn {len(meshes)} bare")
+            drawn_in_browser(page, f"drawn {len(meshes)} bare")
+            out["bare viser server, one node each"] = time.perf_counter() - start
+            page.close()
+            bare.stop()
 
         config = load_server_config()
         config["bridge"].port = 0
@@ -171,25 +192,33 @@ def model_drawn(n: int) -> dict[str, float]:
         background = BackgroundServer(robot.app)
         background.start()
         client = HrccClient(robot.app.url, client_name="bench")
+        if before:
+            scene.GROUP_CHUNK = 10 ** 9
         gui = GuiApp(GuiSettings(url=robot.app.url, port=0)).start()
-        page = browser.new_page(viewport=VIEWPORT)
-        page.goto(f"http://127.0.0.1:{gui.settings.port}")
-        page.get_by_text("connected to the robot server").wait_for(timeout=30000)
-        start = time.perf_counter()
-        client.push(model, check=False)
-        pushed = time.perf_counter() - start
-        wait(lambda: len(gui.renderer.drawn_keys()) >= len(meshes), 120, "the GUI's scene")
-        sent = time.perf_counter() - start
-        gui.server.gui.add_markdown(f"drawn {len(meshes)} hrcc")
-        drawn_in_browser(page, f"drawn {len(meshes)} hrcc")
-        out["hrcc push -> GUI drawn"] = time.perf_counter() - start
-        out["  of which: the push (Rhino client -> server)"] = pushed
-        out["  of which: until the GUI server sent the scene"] = sent
-        page.close()
-        gui.stop()
-        client.close()
-        background.stop()
-        browser.close()
+        try:
+            page = browser.new_page(viewport=VIEWPORT)
+            page.goto(f"http://127.0.0.1:{gui.settings.port}")
+            page.get_by_text("connected to the robot server").wait_for(timeout=240000)
+            start = time.perf_counter()
+            client.push(model, check=False)
+            pushed = time.perf_counter() - start
+            wait(lambda: len(gui.renderer.drawn_keys()) >= len(meshes), 600, "the GUI's scene")
+            sent = time.perf_counter() - start
+            gui.server.gui.add_markdown(f"drawn {len(meshes)} hrcc")
+            drawn_in_browser(page, f"drawn {len(meshes)} hrcc", timeout=600)
+            out["hrcc push -> GUI drawn"] = time.perf_counter() - start
+            out["  of which: the push (Rhino client -> server)"] = pushed
+            out["  of which: until the GUI server sent the scene"] = sent
+            out["scene nodes of the model"] = float(len(gui.renderer._drawn)
+                                                    + len(gui.renderer._groups))
+            out["frames a second, drawing continuously"] = float(page.evaluate(FRAME_RATE))
+            page.close()
+        finally:
+            scene.GROUP_CHUNK = chunk
+            gui.stop()
+            client.close()
+            background.stop()
+            browser.close()
     return out
 
 
@@ -728,17 +757,21 @@ def main() -> None:
         console.print("the GUI asks for /joint_states throttled to 25 ms (every second message "
                       "of the 62.5 Hz stream: a display's rate); aim: GUI p99 <= 20 ms")
     if "model" in parts:
-        with console.status(f"a {args.components}-component model drawn in Chromium ..."):
-            times = model_drawn(args.components)
-        table = Table(title=f"{args.components} components until drawn in headless Chromium")
-        table.add_column("path")
-        table.add_column("seconds")
-        table.add_column("ratio")
-        base = times["bare viser server"]
-        for name, value in times.items():
-            table.add_row(name, f"{value:.2f}", f"{value / base:.2f}x")
+        runs = {}
+        for name, before in (("before", True), ("now", False)):
+            with console.status(f"a {args.components}-component model drawn, {name} ..."):
+                runs[name] = model_drawn(args.components, before,
+                                         bare_baseline=args.components <= 2000)
+        table = Table(title=f"{args.components} components until drawn in headless Chromium "
+                            "(seconds, unless named)")
+        table.add_column("figure")
+        for name in runs:
+            table.add_column(name, justify="right")
+        for figure in runs["now"]:
+            table.add_row(figure, *(f"{r.get(figure, float('nan')):.2f}" for r in runs.values()))
         console.print(table)
-        console.print("aim: hrcc push -> GUI drawn <= 3 s for 1,000 components")
+        console.print("before: Chromium's compositor as launched before, one merged node per "
+                      "look; aim: hrcc push -> GUI drawn <= 2 s for 1,000 components")
     if "cpu" in parts:
         with console.status("CPU of hrcc gui while the robot moves ..."):
             cpu = gui_cpu(args.cpu_seconds)

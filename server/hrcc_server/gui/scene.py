@@ -10,6 +10,7 @@ one whose look changed.
 from __future__ import annotations
 
 import io
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -30,6 +31,9 @@ HELD_COLOR = (120, 30, 200)  # the item in the ghost's gripper: violet, nearly o
 HELD_OPACITY = 0.85
 PATH_COLOR = (250, 215, 0)  # the planned TCP path: yellow, not the ghost's magenta
 TCP_LINK = "tcp"
+# Components per merged node, about: a component that changes look re-sends its old and its
+# new chunk, not every component of both looks (a 10,000-component site stays incremental).
+GROUP_CHUNK = 256
 
 Click = Callable[[str, Any], None]  # (component id, viser click event)
 
@@ -91,13 +95,19 @@ class SceneRenderer:
     # -- components -----------------------------------------------------------------------
 
     def draw(self, view: TwinView) -> None:
-        """Clickable things (the Targets) one node each; everything else one merged mesh per
-        look: a browser draws a 1,000-component site as a handful of objects."""
+        """Clickable things (the Targets) one node each; everything else merged per look in
+        chunks of about GROUP_CHUNK: a browser draws a 1,000-component site as a handful of
+        objects, and a component's change re-sends its chunks only."""
         wanted = {d.key: d for d in view.drawables if d.clickable}
-        groups: dict[str, list[Drawable]] = {}
+        looks: dict[str, list[Drawable]] = {}
         for drawable in view.drawables:
             if not drawable.clickable:
-                groups.setdefault(group_key(drawable), []).append(drawable)
+                looks.setdefault(group_key(drawable), []).append(drawable)
+        groups: dict[str, list[Drawable]] = {}
+        for look, members in looks.items():
+            chunks = chunk_count(len(members))
+            for drawable in members:
+                groups.setdefault(f"{look}-{chunk_of(drawable.key, chunks)}", []).append(drawable)
         for key in [k for k in self._drawn if k not in wanted]:
             self._drawn.pop(key).handle.remove()
         for key, drawable in wanted.items():
@@ -261,6 +271,19 @@ def group_key(drawable: Drawable) -> str:
     """One merged node per display state and look."""
     r, g, b = drawable.color
     return f"{drawable.display}-{r}-{g}-{b}-{round(drawable.opacity * 100)}"
+
+
+def chunk_count(members: int) -> int:
+    """Chunks of a look: a power of two, so that a look's size changes its chunking rarely."""
+    chunks = 1
+    while chunks * GROUP_CHUNK < members:
+        chunks *= 2
+    return chunks
+
+
+def chunk_of(key: str, chunks: int) -> int:
+    """A component's chunk within its look, by its key alone (stable across changes)."""
+    return zlib.crc32(key.encode()) % chunks
 
 
 def merged(drawables: list[Drawable]) -> tuple[np.ndarray, np.ndarray]:
