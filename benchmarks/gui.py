@@ -41,7 +41,7 @@ from rich.table import Table
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests" / "gui"))
 sys.path.insert(0, str(ROOT / "tests"))
-from helpers import CHROMIUM, CHROMIUM_ARGS, VIEWPORT  # noqa: E402
+from helpers import CHROMIUM, CHROMIUM_ARGS, FRAMES_ARG, VIEWPORT  # noqa: E402
 from processes import stop_process  # noqa: E402
 
 PERIOD_S = 1 / 62.5
@@ -152,7 +152,7 @@ new Promise((done) => {
 
 
 def model_drawn(n: int, before: bool = False, bare_baseline: bool = True) -> dict[str, float]:
-    """``before``: Chromium as launched before (its compositor stops the page's frames) and
+    """``before``: Chromium as the tests launch it (its compositor stops the page's frames) and
     one merged node per look (a change re-sent the whole look)."""
     import viser
     from hrcc_rhino.client import HrccClient
@@ -167,7 +167,7 @@ def model_drawn(n: int, before: bool = False, bare_baseline: bool = True) -> dic
     meshes = [(c.mesh.vertices.astype(np.float32), c.mesh.faces.astype(np.uint32))
               for c in model if c.mesh is not None]
     out: dict[str, float] = {}
-    args = [a for a in CHROMIUM_ARGS if not before or a != "--disable-gpu-compositing"]
+    args = CHROMIUM_ARGS + ([] if before else [FRAMES_ARG])
     chunk = scene.GROUP_CHUNK
     with sync_playwright() as playwright:
         browser = playwright.chromium.launch(executable_path=CHROMIUM, args=args)
@@ -512,7 +512,7 @@ def preview_latency(steps: int, frames: bool = True,
 
     The GUI is a real client of a bare rosbridge server that says "previewing" (no plan,
     no task: only the preview path is under test); the pose steps every 0.4 s inside a 25 Hz
-    stream. ``frames=False``: Chromium as the tests launched it before (its GPU compositor
+    stream. ``frames=False``: Chromium as the tests launch it (its GPU compositor
     stops giving the page animation frames); ``batched=False``: the GUI as before
     (each pose left to viser's 16 ms window, not one atomic message flushed at once)."""
     import websockets.asyncio.server as ws_server
@@ -584,7 +584,7 @@ def preview_latency(steps: int, frames: bool = True,
 
         gui.renderer.show_preview = timed_show
         with sync_playwright() as playwright:
-            args = [a for a in CHROMIUM_ARGS if frames or a != "--disable-gpu-compositing"]
+            args = CHROMIUM_ARGS + ([FRAMES_ARG] if frames else [])
             browser = playwright.chromium.launch(executable_path=CHROMIUM, args=args)
             page = browser.new_page(viewport={"width": 960, "height": 600})
             page.add_init_script(PAGE_PROBE)
@@ -770,7 +770,7 @@ def main() -> None:
         for figure in runs["now"]:
             table.add_row(figure, *(f"{r.get(figure, float('nan')):.2f}" for r in runs.values()))
         console.print(table)
-        console.print("before: Chromium's compositor as launched before, one merged node per "
+        console.print("before: Chromium as the tests launch it, one merged node per "
                       "look; aim: hrcc push -> GUI drawn <= 2 s for 1,000 components")
     if "cpu" in parts:
         with console.status("CPU of hrcc gui while the robot moves ..."):

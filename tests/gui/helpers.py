@@ -22,15 +22,16 @@ ROOT = Path(__file__).resolve().parents[2]
 SHOTS = ROOT / "out" / "gui"
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 # Headless WebGL through SwiftShader; no background networking on a closed network.
-# --disable-gpu-compositing: without a display, Chromium's GPU compositor stops giving a page
-# that draws only on demand (viser's frameloop) animation frames after its first dozen or so:
-# the page then showed a message only when some other frame came (viser's 1 s heartbeat, a
-# screenshot), so the ghost's poses reached the canvas up to a second late. Composited in
-# software, frames come at the display rate again; WebGL still draws with SwiftShader.
 CHROMIUM_ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
                  "--ignore-gpu-blocklist", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync", "--no-first-run",
-                 "--disable-gpu-compositing"]
+                 "--disable-component-update", "--disable-sync", "--no-first-run"]
+# Without a display, Chromium's GPU compositor stops giving a page that draws only on demand
+# (viser's frameloop) animation frames after its first dozen or so: the page then shows a
+# message only when some other frame comes (viser's 1 s heartbeat, a screenshot). Composited
+# in software, frames come at the display rate again (WebGL still SwiftShader), but an idle
+# page then cost about 0.7 s of CPU a second here against 0.1 s: the benchmark's latency runs
+# use it (a tablet's display gives frames at its refresh rate), the tests do not.
+FRAMES_ARG = "--disable-gpu-compositing"
 VIEWPORT = {"width": 1280, "height": 800}
 
 

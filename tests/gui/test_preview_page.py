@@ -26,9 +26,9 @@ from .helpers import (
     wait_until,
 )
 
-# The motion's own pace: two screenshots fall inside the preview of a ~10 s plan now that the
-# page gets its frames (a capture slower than that replays the preview, below).
-PREVIEW_SPEED = 1.0
+# Slower than the motion, so that two screenshots (seconds each in software WebGL on a busy
+# machine) both fall inside the preview of a ~10 s plan.
+PREVIEW_SPEED = 0.3
 ANSWERS = {PromptKind.APPROVE_SCAN: Choice.APPROVE, PromptKind.CONFIRM_TARGET: Choice.YES,
            PromptKind.ACCEPT_SUGGESTION: Choice.YES}
 
@@ -40,6 +40,12 @@ def slow_cell(tmp_path):
     stop_cell(cell)
 
 
+def _nodes(page, prefix: str) -> list[str]:
+    """The page's own scene nodes whose names start with ``prefix``."""
+    return page.evaluate("(p) => Object.keys(window.__viserSceneTree.getState())"
+                         ".filter(k => k.startsWith(p))", prefix)
+
+
 def _ghost_in_page(page) -> bool:
     return page_ghost_nodes(page) > 0
 
@@ -48,6 +54,7 @@ def _ghost_in_page(page) -> bool:
 def test_the_preview_is_seen_in_the_page_and_gone_after_it(slow_cell, browser):
     cell = slow_cell
     page = open_page(browser, cell)
+    assert not _nodes(page, "/twin/group/detected-"), "nothing found before the scan"
     cell.observer.call_service("/hrcc/start_task", "hrcc_msgs/StartTask", {"scan": True})
     last = None
     while True:  # up to the first plan; the other answers are not under test here
@@ -57,6 +64,10 @@ def test_the_preview_is_seen_in_the_page_and_gone_after_it(slow_cell, browser):
         cell.observer.decide(prompt, ANSWERS[PromptKind(prompt["kind"])], client="test")
         last = prompt["prompt_id"]
 
+    # The scan found the As-Designed component: its merged chunk is recoloured in the page
+    # (a chunk of the "detected" look, red, appears in the page's own scene tree).
+    wait_until(lambda: _nodes(page, "/twin/group/detected-"), 60, "the found component")
+    assert _nodes(page, "/twin/group/detected-200-40-40-")
     for round_name in ("plan", "replan"):
         cell.gui_shows(prompt["prompt_id"])
         button(page, Choice.PREVIEW).first.wait_for(timeout=60000)
