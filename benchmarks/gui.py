@@ -8,7 +8,10 @@
    subscriber's callback — the transport's own share. Aim: p99 <= 20 ms.
 2. A model of N components (boxes on every role) pushed with the Rhino client until it is
    fully drawn in headless Chromium (every scene message applied, then two animation frames);
-   baseline: the same meshes added to a bare viser server directly. Aim: <= 3 s for 1,000.
+   baseline: the same meshes added to a bare viser server directly (up to 2,000); before
+   (Chromium as the tests launch it, one merged node per look) and now (frames at the display
+   rate, chunks of about 256 per look) side by side, with the node count and the frame rate
+   while drawing continuously. Aim: <= 2 s for 1,000.
 4. The preview in the page (``--parts preview``): a real server's plan previewed at the default
    speed with a Chromium page open. Latency: ``/hrcc/preview/joint_states`` published until
    the ghost's rail carriage moves in the page's three.js scene, seen by a requestAnimationFrame
@@ -17,6 +20,9 @@
    Then the page's own scene tree polled through the preview (the ghost in every poll while
    it plays, in none after) and the share of the canvas that changes between the preview's
    poses at 1 s and 2.5 s into it, each held on the topic while the page is captured. Aim: >= 0.3 %.
+5. The preview's latency hop by hop (``--parts latency-split``): a ghost pose from its
+   publish through the GUI's feed, its scene update, viser's websocket send, the page's receipt,
+   the three.js frame that applies it and draws it; before / frames unthrottled / now.
 3. CPU of ``hrcc gui`` (its own process, a Chromium page watching) while ``hrcc serve`` (its
    own process) runs a drywall task with the auto policy and streams ``/joint_states``:
    percent of one core. Aim: <= 10 %.
