@@ -181,7 +181,7 @@ def model_drawn(n: int, before: bool = False, bare_baseline: bool = True) -> dic
             with contextlib.redirect_stdout(io.StringIO()):
                 bare = viser.ViserServer("127.0.0.1", 0, verbose=False)
             page = browser.new_page(viewport=VIEWPORT)
-            page.goto(f"http://127.0.0.1:{bare.get_port()}")
+            page.goto(f"http://127.0.0.1:{bare.get_port()}", timeout=240000)
             wait(lambda: bare.get_clients(), 240, "the bare viser page")
             start = time.perf_counter()
             for i, (vertices, faces) in enumerate(meshes):
@@ -203,7 +203,7 @@ def model_drawn(n: int, before: bool = False, bare_baseline: bool = True) -> dic
         gui = GuiApp(GuiSettings(url=robot.app.url, port=0)).start()
         try:
             page = browser.new_page(viewport=VIEWPORT)
-            page.goto(f"http://127.0.0.1:{gui.settings.port}")
+            page.goto(f"http://127.0.0.1:{gui.settings.port}", timeout=240000)
             page.get_by_text("connected to the robot server").wait_for(timeout=240000)
             start = time.perf_counter()
             client.push(model, check=False)
