@@ -21,6 +21,7 @@ from hrcc_server.experiment.trials import run_drywall_trial
 from hrcc_server.planning.robot import RobotModel
 from hrcc_server.sim.errors import ErrorModel
 from hrcc_server.sim.physics_ft import SensorErrors
+from hrcc_server.workflow.engine import Sensing
 
 CONTROLS = {
     "biased +50 N": (SensorErrors(bias=(0.0, 0.0, 50.0, 0.0, 0.0, 0.0)), SENSOR_BIAS),
@@ -32,7 +33,7 @@ def _task(args: tuple[str, int]) -> tuple[str, int, list[dict], float]:
     name, seed = args
     began = time.perf_counter()
     result = run_drywall_trial(RobotModel.load(), seed, ErrorModel.named("default"), "fused",
-                               sensor=CONTROLS[name][0])
+                               Sensing.GUARDED, sensor=CONTROLS[name][0])
     return name, seed, result.panels, time.perf_counter() - began
 
 

@@ -1,5 +1,5 @@
-"""Which sensing presses the item on: ``closed`` (the default) and its alias ``guarded``; only
-``open`` neither looks nor presses."""
+"""Which sensing presses the item on: only ``guarded`` (opt-in); ``closed`` (the default) looks
+but places as planned; ``open`` neither looks nor presses."""
 
 from types import SimpleNamespace
 
@@ -16,17 +16,17 @@ class ForceDriver:
 
 
 @pytest.mark.parametrize("sensing, looks, presses", [
-    (Sensing.OPEN, False, False), (Sensing.CLOSED, True, True),
+    (Sensing.OPEN, False, False), (Sensing.CLOSED, True, False),
     (Sensing.GUARDED, True, True)])
-def test_closed_sensing_presses_and_only_open_neither_looks_nor_presses(sensing, looks, presses):
+def test_only_guarded_presses_and_only_open_neither_looks_nor_presses(sensing, looks, presses):
     assert (sensing.looks, sensing.presses) == (looks, presses)
     workflow = SimpleNamespace(settings=WorkflowSettings(sensing=sensing), driver=ForceDriver(),
                                planner=None, twin=None, publish=print)
     assert (Guarding.of(workflow) is not None) == presses
 
 
-def test_closed_sensing_with_a_driver_without_force_places_open():
-    workflow = SimpleNamespace(settings=WorkflowSettings(sensing=Sensing.CLOSED),
+def test_guarded_sensing_with_a_driver_without_force_places_open():
+    workflow = SimpleNamespace(settings=WorkflowSettings(sensing=Sensing.GUARDED),
                                driver=object(), planner=None, twin=None, publish=print)
     assert Guarding.of(workflow) is None
 
@@ -46,6 +46,6 @@ def test_only_a_controller_that_sends_a_wrench_gets_the_guarded_place(config, wi
 
     node = DriverNode(config, sensor_wire=SensorWire() if wired else None)
     assert node.has_force_torque == presses
-    workflow = SimpleNamespace(settings=WorkflowSettings(sensing=Sensing.CLOSED), driver=node,
+    workflow = SimpleNamespace(settings=WorkflowSettings(sensing=Sensing.GUARDED), driver=node,
                                planner=None, twin=None, publish=print)
     assert (Guarding.of(workflow) is not None) == presses

@@ -57,10 +57,10 @@ def register(subparsers) -> None:
     parser.add_argument("--sensing", choices=("open", "closed", "guarded", "both"),
                         default="closed",
                         help="the place: open (the plan run blind after the grasp), closed "
-                        "(the held item measured before the place, a panel pressed on by "
-                        "force before its release: the guarded place), guarded (the same as "
-                        "closed), or both (open and closed side by side on the same seeds); "
-                        "default closed")
+                        "(the held item measured before the place), guarded (closed, and a "
+                        "panel pressed on by force before its release: opt-in, docs/"
+                        "experiments.md), or both (open and closed side by side on the same "
+                        "seeds); default closed")
     parser.add_argument("--relative", action=argparse.BooleanOptionalAction, default=False,
                         help="gaps, closed: also the relative check from a look pose before "
                         "the grasp (experimental: measured worse than the in-hand look alone, "

@@ -58,9 +58,10 @@ SITE_SNAPSHOT = "sim_site"
 class Sensing(str, Enum):
     """How the place is done: ``open`` runs the approved plan as planned (the robot's own
     kinematics is the only measure after the grasp); ``closed`` measures the held item and
-    its neighbour before the place and presses a panel on by force before the release (the
-    guarded place, ``workflow.guarding``; docs/experiments.md); ``guarded`` is the same as
-    ``closed`` (kept for the commands that named it)."""
+    its neighbour before the place; ``guarded`` also presses a panel on by force before the
+    release (the guarded place, ``workflow.guarding``): opt-in, because it seats 12 of 40
+    panels under the default errors but stops the error-free task at a panel resting on its
+    neighbour's edge (docs/experiments.md)."""
 
     OPEN = "open"
     CLOSED = "closed"
@@ -74,7 +75,7 @@ class Sensing(str, Enum):
     @property
     def presses(self) -> bool:
         """The place ends short and presses the item on by force (``workflow.guarding``)."""
-        return self is not Sensing.OPEN
+        return self is Sensing.GUARDED
 
 
 @dataclass
