@@ -219,9 +219,11 @@ class Workflow:
         expect = getattr(self.decider, "expect", None)
         if expect is not None:  # open for answers before anyone can see it
             expect(prompt)
-        self.publish(wire.PROMPT_TOPIC, prompt.to_msg())
+        # open before anyone can see it: a client that asks /hrcc/health the moment the prompt
+        # arrives finds it there (the bridge hands an idle client its message at once)
         self.open_prompt = prompt
         try:
+            self.publish(wire.PROMPT_TOPIC, prompt.to_msg())
             with self.account.measure("human", prompt.target):
                 decision = self.decider.ask(prompt)
         finally:
