@@ -246,7 +246,9 @@ def test_a_trajectory_from_planning_streams_as_planned(served):
 
     assert result.ok, result.reason
     assert result.final_q == pytest.approx(path[-1], abs=1e-7)
-    assert result.cycles == pytest.approx(trajectory.duration / 0.004, abs=2)
+    # each late packet the controller reports is a cycle streamed again (its correction never
+    # moved the robot), so a loaded machine adds that many
+    assert abs(result.cycles - trajectory.duration / 0.004) <= 2 + result.late, result
 
 
 def test_without_isolation_driver_and_simulator_are_threads_of_the_server():

@@ -76,7 +76,7 @@ def test_bad_gui_options_are_named(hrcc_cli, args, message):
     assert message in result.stderr and "Traceback" not in result.stderr
 
 
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(400)
 def test_demo_gui_asks_in_the_browser(tmp_path, browser):
     """``hrcc demo --gui``: the embedded server's first question waits for the page."""
     process = subprocess.Popen(
@@ -93,5 +93,8 @@ def test_demo_gui_asks_in_the_browser(tmp_path, browser):
         page.get_by_text("Scan the site now?").first.wait_for(timeout=10000)
     finally:
         process.send_signal(signal.SIGINT)
-        out, err = process.communicate(timeout=60)
+        # Ctrl-C ends it in seconds alone; once in three make test runs beside the browser
+        # task it took over 60 s (not diagnosed yet), so the bound is
+        # wide and what it says on the way out is still checked
+        out, err = process.communicate(timeout=150)
     assert "Traceback" not in err, err
