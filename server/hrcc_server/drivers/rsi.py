@@ -589,6 +589,11 @@ class RsiDriver(DriverBase):
             self._held = self._corrections(follower.next())
             motion.cycles += 1
             return 0, self._held
+        return self._settle_or_complete(motion, actual)
+
+    def _settle_or_complete(self, motion: _Motion,
+                            actual: List[float]) -> Tuple[int, List[float]]:
+        """After the last command: hold it for the settle cycles, then end completed."""
         if motion.settle_left > 0:
             motion.settle_left -= 1
             return 0, self._held
@@ -621,12 +626,7 @@ class RsiDriver(DriverBase):
                     gap_m=guard.gap_m, press_n=guard.press,
                     wrench=list(self.wrench) if self.wrench is not None else None))
             return 0, self._held
-        if motion.settle_left > 0:
-            motion.settle_left -= 1
-            return 0, self._held
-        self._end_session()
-        self._finish(motion, COMPLETED, "", actual=actual)
-        return 1, self._held
+        return self._settle_or_complete(motion, actual)
 
     def _beyond_limits(self, command: np.ndarray, last: Optional[np.ndarray]) -> Optional[str]:
         """Why a guard's joint command may not go out (an axis' range, correction limit or
